@@ -1,0 +1,332 @@
+"""Geometric queries on triangle meshes: closest points and generalized winding numbers.
+
+Both work on any triangle soup (open, non-manifold, many components, duplicate faces), which is
+what real characters are. Units are whatever the inputs use (metres in the SDK).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Exact closest points of points ``p`` (M,3) to triangles (a, b, c) (M,3 each), pairwise.
+
+    Returns (points (M,3), barycentrics (M,3)). Degenerate triangles fall back to their edges.
+    Region classification after Ericson, "Real-Time Collision Detection" §5.1.5, vectorised.
+    """
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    m = len(p)
+    bary = np.zeros((m, 3))
+    done = np.zeros(m, dtype=bool)
+
+    def setb(mask, u, v, w):
+        nonlocal done
+        mask = mask & ~done
+        bary[mask, 0], bary[mask, 1], bary[mask, 2] = u[mask] if np.ndim(u) else u, \
+            v[mask] if np.ndim(v) else v, w[mask] if np.ndim(w) else w
+        done |= mask
+
+    one, zero = 1.0, 0.0
+    setb((d1 <= 0) & (d2 <= 0), one, zero, zero)
+    setb((d3 >= 0) & (d4 <= d3), zero, one, zero)
+    setb((d6 >= 0) & (d5 <= d6), zero, zero, one)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = d1 / (d1 - d3)
+        setb((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, zero)
+        t = d2 / (d2 - d6)
+        setb((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, zero, t)
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        setb((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), zero, 1 - t, t)
+        den = va + vb + vc
+        v = vb / den
+        w = vc / den
+        setb(np.isfinite(v) & np.isfinite(w), 1 - v - w, v, w)
+    # anything left is a degenerate triangle: use its first vertex
+    bary[~done] = (1.0, 0.0, 0.0)
+    bary = np.nan_to_num(bary, nan=0.0)
+    q = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:3] * c
+    return q, bary
+
+
+@dataclass
+class SurfaceIndex:
+    """A reusable closest-point index over a fixed triangle mesh.
+
+    Dense surface samples (spacing <= ``spacing``) go in a KD-tree; a query's k nearest samples
+    name candidate triangles, and the exact point-triangle distance picks the winner. Candidate
+    misses are bounded by the sample spacing, so results are exact up to ~spacing²/size.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    sample_face: np.ndarray
+    tree: cKDTree
+
+    @classmethod
+    def build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float | None = None,
+              max_samples: int = 400_000) -> "SurfaceIndex":
+        V = np.asarray(vertices, dtype=np.float64)
+        F = np.asarray(faces, dtype=np.int64)
+        tri = V[F]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        if spacing is None:
+            spacing = max(np.sqrt(area.sum() / max(len(F), 1)), 1e-6)
+        n = np.maximum(np.ceil(area / spacing ** 2), 1).astype(np.int64)
+        if n.sum() > max_samples:
+            n = np.maximum((n * (max_samples / n.sum())).astype(np.int64), 1)
+        fid = np.repeat(np.arange(len(F)), n)
+        # centroid first, then stratified-ish random points (seeded: results are deterministic)
+        rng = np.random.default_rng(0)
+        r = rng.random((len(fid), 2))
+        first = np.r_[0, np.cumsum(n)[:-1]]
+        r[first] = (1 / 3, 1 / 3)
+        flip = r.sum(1) > 1
+        r[flip] = 1 - r[flip]
+        t = tri[fid]
+        pts = t[:, 0] + r[:, :1] * (t[:, 1] - t[:, 0]) + r[:, 1:] * (t[:, 2] - t[:, 0])
+        return cls(vertices=V, faces=F, sample_face=fid, tree=cKDTree(pts))
+
+    def query(self, points: np.ndarray, k: int = 8):
+        """Closest surface points. Returns (distance (M,), point (M,3), face (M,), bary (M,3))."""
+        P = np.asarray(points, dtype=np.float64)
+        k = min(k, len(self.sample_face))
+        _, idx = self.tree.query(P, k=k)
+        idx = idx.reshape(len(P), k)
+        cand = self.sample_face[idx]  # (M,k)
+        tri = self.vertices[self.faces[cand.ravel()]]
+        q, bary = closest_point_on_triangles(np.repeat(P, k, axis=0), tri[:, 0], tri[:, 1], tri[:, 2])
+        d2 = ((q - np.repeat(P, k, axis=0)) ** 2).sum(1).reshape(len(P), k)
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(len(P)) * k + best
+        return np.sqrt(d2[np.arange(len(P)), best]), q[rows], cand[np.arange(len(P)), best], bary[rows]
+
+
+def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8):
+    """One-shot :meth:`SurfaceIndex.query` (build the index yourself to reuse it)."""
+    return SurfaceIndex.build(vertices, faces).query(points, k=k)
+
+
+def _solid_angles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Signed solid angle of triangles (a,b,c) seen from p (van Oosterom & Strackee), pairwise."""
+    A, B, C = a - p, b - p, c - p
+    la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (A, B, C))
+    num = np.einsum("...i,...i->...", A, np.cross(B, C))
+    den = la * lb * lc + np.einsum("...i,...i->...", A, B) * lc + \
+        np.einsum("...i,...i->...", B, C) * la + np.einsum("...i,...i->...", C, A) * lb
+    return 2.0 * np.arctan2(num, den)
+
+
+@dataclass
+class WindingIndex:
+    """Fast generalized winding number (Barill et al. 2018, dipole order), vectorised traversal.
+
+    A kd tree over face centroids stores per node its area-weighted normal sum (dipole), centre
+    and radius. A node far from the query (distance > ``beta`` × radius) contributes its dipole;
+    a near leaf is summed exactly (solid angles); a near inner node is opened. All (point, node)
+    pairs of one tree level are processed as one NumPy batch. Robust to open meshes, duplicate
+    opposite faces (they cancel) and interpenetrating components (>= 1 inside any of them).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    order: np.ndarray      # faces sorted so every node covers order[start:stop]
+    start: np.ndarray
+    stop: np.ndarray
+    child: np.ndarray      # (nodes, 2), -1 for leaves
+    centre: np.ndarray
+    radius: np.ndarray
+    dipole: np.ndarray
+    beta: float = 2.0
+
+    @classmethod
+    def build(cls, vertices, faces, leaf_size: int = 16, beta: float = 2.0) -> "WindingIndex":
+        V = np.asarray(vertices, dtype=np.float64)
+        F = np.asarray(faces, dtype=np.int64)
+        tri = V[F]
+        cen = tri.mean(1)
+        an = 0.5 * np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = np.linalg.norm(an, axis=1)
+        order = np.arange(len(F))
+        start, stop, child = [0], [len(F)], [[-1, -1]]
+        i = 0
+        while i < len(start):  # breadth-first median splits
+            a, b = start[i], stop[i]
+            if b - a > leaf_size:
+                ids = order[a:b]
+                ax = np.argmax(np.ptp(cen[ids], axis=0))
+                order[a:b] = ids[np.argsort(cen[ids, ax], kind="stable")]
+                h = a + (b - a) // 2
+                child[i] = [len(start), len(start) + 1]
+                start += [a, h]
+                stop += [h, b]
+                child += [[-1, -1], [-1, -1]]
+            i += 1
+        start, stop, child = np.array(start), np.array(stop), np.array(child)
+        # per-node moments from prefix sums over the sorted faces
+        so = order
+        cw = np.concatenate([[0.0], np.cumsum(area[so])])
+        cc = np.concatenate([np.zeros((1, 3)), np.cumsum(cen[so] * area[so, None], axis=0)])
+        cd = np.concatenate([np.zeros((1, 3)), np.cumsum(an[so], axis=0)])
+        wsum = cw[stop] - cw[start]
+        cnt = (stop - start)[:, None]
+        csum = np.concatenate([np.zeros((1, 3)), np.cumsum(cen[so], axis=0)])
+        centre = np.where(wsum[:, None] > 0, (cc[stop] - cc[start]) / np.maximum(wsum, 1e-300)[:, None],
+                          (csum[stop] - csum[start]) / cnt)
+        dipole = cd[stop] - cd[start]
+        # radius: farthest triangle corner from the centre, via per-face max corner distance
+        # bounded by centroid distance + face size (cheap, conservative)
+        fsize = np.linalg.norm(tri - cen[:, None], axis=2).max(1)
+        radius = np.zeros(len(start))
+        for n in range(len(start)):  # nodes ~ 2F/leaf; vectorised inside
+            ids = so[start[n]:stop[n]]
+            radius[n] = (np.linalg.norm(cen[ids] - centre[n], axis=1) + fsize[ids]).max()
+        return cls(V, F, order, start, stop, child, centre, radius, dipole, beta)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Winding number per point (M,): ~1 inside a closed outward-wound surface, ~0 outside."""
+        P = np.asarray(points, dtype=np.float64)
+        out = np.zeros(len(P))
+        tri = self.vertices[self.faces[self.order]]
+        pm = np.arange(len(P))
+        nd = np.zeros(len(P), dtype=np.int64)
+        while len(pm):
+            d = P[pm] - self.centre[nd]
+            r = np.linalg.norm(d, axis=1)
+            far = r > self.beta * self.radius[nd]
+            if far.any():
+                w = -np.einsum("ij,ij->i", d[far], self.dipole[nd[far]]) / r[far] ** 3
+                out += np.bincount(pm[far], weights=w, minlength=len(P)) / (4 * np.pi)
+            leaf = ~far & (self.child[nd, 0] < 0)
+            if leaf.any():
+                lp, ln = pm[leaf], nd[leaf]
+                cnt = self.stop[ln] - self.start[ln]
+                rp = np.repeat(lp, cnt)
+                # face positions start[ln] .. stop[ln] for each pair, flattened
+                off = np.repeat(self.start[ln] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+                t = tri[off]
+                om = _solid_angles(P[rp], t[:, 0], t[:, 1], t[:, 2])
+                out += np.bincount(rp, weights=om, minlength=len(P)) / (4 * np.pi)
+            inner = ~far & ~leaf
+            pm = np.repeat(pm[inner], 2)
+            nd = self.child[nd[inner]].ravel()
+        return out
+
+
+@dataclass
+class VoxelInside:
+    """Inside test for triangle soups whose orientation cannot be trusted (robots, scans).
+
+    The surface is rasterised into a voxel grid (dense surface samples), closed by one voxel
+    of dilation, and the exterior is flood-filled from the grid border: every other voxel is
+    inside. Points in the surface band (the voxels the surface itself occupies) are decided by
+    their closest surface point: its normal is oriented outward by probing which side holds
+    exterior voxels, and the point is inside when it lies behind it. Two-sided sheets,
+    inconsistent winding and interpenetrating parts are all handled; gaps narrower than a voxel
+    are closed.
+    """
+
+    origin: np.ndarray
+    h: float
+    inside: np.ndarray     # (X,Y,Z) bool: inside voxels (surface band excluded)
+    band: np.ndarray       # (X,Y,Z) bool: surface band
+    surface: SurfaceIndex
+
+    @classmethod
+    def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 12_000_000) -> "VoxelInside":
+        from scipy import ndimage
+
+        V = np.asarray(vertices, np.float64)
+        F = np.asarray(faces, np.int64)
+        lo, hi = V.min(0), V.max(0)
+        ext = hi - lo
+        if h is None:
+            h = max(ext.max() / 400.0, (np.prod(ext + 1e-9) / max_voxels) ** (1 / 3))
+        origin = lo - 3 * h
+        shape = np.ceil((ext + 6 * h) / h).astype(int) + 1
+        surf = SurfaceIndex.build(V, F, spacing=h / 2, max_samples=3_000_000)
+        pts = surf.tree.data
+        ijk = np.floor((pts - origin) / h).astype(int)
+        occ = np.zeros(shape, dtype=bool)
+        occ[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+        band = ndimage.binary_dilation(occ, iterations=1)
+        lab, _ = ndimage.label(~band)
+        border = np.unique(np.concatenate([lab[0].ravel(), lab[-1].ravel(), lab[:, 0].ravel(),
+                                           lab[:, -1].ravel(), lab[:, :, 0].ravel(), lab[:, :, -1].ravel()]))
+        exterior = np.isin(lab, border[border > 0])
+        # open shells (a robot's torso cover open at neck and arms) enclose space that a flood
+        # fill cannot see: also count voxels walled in by the surface along all six axis rays
+        enclosed = np.ones(shape, dtype=bool)
+        for ax in range(3):
+            fwd = np.logical_or.accumulate(band, axis=ax)
+            bwd = np.flip(np.logical_or.accumulate(np.flip(band, ax), axis=ax), ax)
+            enclosed &= fwd & bwd
+        inside = ~band & (~exterior | enclosed)
+        return cls(origin=origin, h=h, inside=inside, band=band, surface=surf)
+
+    def _cell(self, P):
+        ijk = np.floor((P - self.origin) / self.h).astype(int)
+        ok = ((ijk >= 0) & (ijk < np.array(self.inside.shape))).all(1)
+        return ijk, ok
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        P = np.asarray(points, np.float64)
+        ijk, ok = self._cell(P)
+        out = np.zeros(len(P), dtype=bool)
+        c = ijk[ok]
+        out[ok] = self.inside[c[:, 0], c[:, 1], c[:, 2]]
+        inband = np.zeros(len(P), dtype=bool)
+        inband[ok] = self.band[c[:, 0], c[:, 1], c[:, 2]]
+        if inband.any():
+            bp = P[inband]
+            d, q, f, _ = self.surface.query(bp)
+            t = self.surface.vertices[self.surface.faces[f]]
+            n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+            # orient n outward: the side whose probes reach exterior (not inside, not band) voxels
+            score = np.zeros(len(bp))
+            for k in (1.5, 2.5, 3.5):
+                for sgn in (1.0, -1.0):
+                    pc, okp = self._cell(q + sgn * k * self.h * n)
+                    ext = np.ones(len(bp), dtype=bool)
+                    cc = pc[okp]
+                    ext[okp] = ~self.inside[cc[:, 0], cc[:, 1], cc[:, 2]] & ~self.band[cc[:, 0], cc[:, 1], cc[:, 2]]
+                    score += sgn * ext
+            n_out = np.where(score[:, None] >= 0, n, -n)
+            behind = np.einsum("ij,ij->i", bp - q, n_out) < 0
+            # a band point whose both sides look exterior (thin open sheet) is outside
+            out[inband] = behind & (np.abs(score) > 0)
+        return out
+
+
+@dataclass
+class InsideTester:
+    """The SDK's inside test: generalized winding number OR the voxel test.
+
+    The winding number is exact for closed, consistently wound bodies (the proxy, most game
+    characters); the voxel test covers what the winding number cannot see (open shells,
+    inconsistent winding, two-sided sheets: robots and kitbashed characters).
+    """
+
+    winding: WindingIndex
+    voxels: VoxelInside
+
+    @classmethod
+    def build(cls, vertices, faces) -> "InsideTester":
+        return cls(WindingIndex.build(vertices, faces), VoxelInside.build(vertices, faces))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return (self.winding(points) > 0.5) | self.voxels(points)
