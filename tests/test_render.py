@@ -195,3 +195,14 @@ def test_project_matches_render_center(renderer):
     cams = fit_rig(np.array([[-1.0, -1, -1], [1, 1, 1]]), 4, (10.0,), orthographic_proj=False)
     pix, depth, _ = project(cams, cams.center[None], 32, 32)
     assert np.allclose(pix[:, 0], 16.0) and (depth > 0).all()
+
+
+def test_tight_framing_keeps_mesh_inside_and_larger(renderer):
+    m = trimesh.creation.box((0.3, 1.8, 0.2))
+    loose = fit_rig(m.vertices, 4, (0.0, 30.0))
+    tight = fit_rig(m.vertices, 4, (0.0, 30.0), tight=True, margin=1.02)
+    gl = renderer.render(m.vertices, m.faces, loose, 64)
+    gt = renderer.render(m.vertices, m.faces, tight, 64)
+    assert gt.mask.sum() > 1.15 * gl.mask.sum()
+    # nothing touches the border: the whole mesh is in view
+    assert not gt.mask[:, [0, -1], :].any() and not gt.mask[:, :, [0, -1]].any()

@@ -98,13 +98,15 @@ def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.
 
 def fit_rig(vertices: np.ndarray, n_azimuth: int = 8, elevations_deg=(0.0,), *,
             orthographic_proj: bool = True, fov_deg: float = 35.0, margin: float = 1.05,
-            azimuth_offset_deg: float = 0.0, aspect: float = 1.0) -> Cameras:
+            azimuth_offset_deg: float = 0.0, aspect: float = 1.0, tight: bool = False) -> Cameras:
     """Cameras on azimuth rings around a mesh, fitted to its bounding box.
 
     vertices: (N,3) metres, y-up. One ring of ``n_azimuth`` cameras per elevation (degrees,
     positive looks down from above). Azimuth 0 looks at the character's front (camera on +z).
     The rig looks at the bounding-box centre; the fitted sphere is the box's circumscribed
-    sphere, so every view sees the whole mesh at the same scale.
+    sphere, so every view sees the whole mesh at the same scale. ``tight`` (orthographic only)
+    instead frames each view around the mesh's projected extent (more pixels on the mesh; the
+    scale then differs between views; depth stays relative to the box's sphere).
     """
     v = np.asarray(vertices, np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0 or not np.isfinite(v).all():
@@ -123,11 +125,20 @@ def fit_rig(vertices: np.ndarray, n_azimuth: int = 8, elevations_deg=(0.0,), *,
     for el in np.radians(np.asarray(elevations_deg, np.float64)):
         for a in az:
             d = np.array([np.sin(a) * np.cos(el), np.sin(el), np.cos(a) * np.cos(el)])
-            views.append(look_at(center + dist * d, center))
+            view = look_at(center + dist * d, center)
+            half = radius
+            if tight and orthographic_proj:
+                cam = v @ view[:3, :3].T + view[:3, 3]
+                clo, chi = cam[:, :2].min(0), cam[:, :2].max(0)
+                mid = 0.5 * (clo + chi)
+                half = max(0.5 * (chi[0] - clo[0]) / aspect, 0.5 * (chi[1] - clo[1]), 1e-6) * margin
+                shift = view[0, :3] * mid[0] + view[1, :3] * mid[1]
+                view = look_at(center + dist * d + shift, center + shift)
+            views.append(view)
             near, far = dist - radius * 1.01, dist + radius * 1.01
             near = max(near, 1e-3 * radius)
             if orthographic_proj:
-                projs.append(orthographic(radius * aspect, radius, near, far))
+                projs.append(orthographic(half * aspect, half, near, far))
             else:
                 projs.append(perspective(fov_deg, aspect, near, far))
             nears.append(near)
