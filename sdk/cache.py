@@ -53,15 +53,22 @@ class Progress:
 class StageCache:
     """Run-or-load for pure stages. ``cache_dir=None`` disables the disk cache."""
 
-    def __init__(self, cache_dir: str | None, log: StageLog, progress: Progress):
+    def __init__(self, cache_dir: str | None, log: StageLog, progress: Progress, memory: dict | None = None):
         self.dir = cache_dir
         self.log = log
         self.progress = progress
+        # results of an earlier run in this process ((stage, key) -> result): resize without a disk cache
+        self.memory = {} if memory is None else memory
 
     def run(self, stage: str, key: str, cls, fn):
         """Return the cached ``cls`` result for (stage, key), or compute ``fn()`` and store it."""
         self.log.keys[stage] = key
         t0 = time.perf_counter()
+        if (stage, key) in self.memory:
+            self.log.cache[stage] = "hit"
+            self.log.timings_s[stage] = time.perf_counter() - t0
+            self.progress.stage(stage, "reused")
+            return self.memory[(stage, key)]
         if self.dir:
             p = result_path(self.dir, stage, key)
             if os.path.exists(p):
@@ -70,12 +77,14 @@ class StageCache:
                 except (ModelFileError, TypeError, KeyError, ValueError, OSError):
                     res = None  # stale format: recompute and overwrite
                 if res is not None:
+                    self.memory[(stage, key)] = res
                     self.log.cache[stage] = "hit"
                     self.log.timings_s[stage] = time.perf_counter() - t0
                     self.progress.stage(stage, "cached")
                     return res
         self.progress.stage(stage, "running")
         res = fn()
+        self.memory[(stage, key)] = res
         self.log.timings_s[stage] = time.perf_counter() - t0
         self.log.cache[stage] = "miss" if self.dir else "computed"
         if self.dir:

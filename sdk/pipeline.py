@@ -1,0 +1,217 @@
+"""The dressing pipeline: pure stages, cached on disk by content hashes.
+
+    garment ─► garment_corr ─► garment_fit (θc, βc) ─┐
+    character ─► body_corr ─► character_fit (θb, βb, d, s) ─► transition ─► cloth ─► outputs
+
+Each stage's cache key hashes its inputs and options, so a garment's correspondence and fit are
+reused for every character (and a character's for every garment), and ``resize`` or a material
+change re-runs only the cloth stage. Several garments are dressed together in one simulation,
+in layer order (inner first), around one proxy fitted inside all of them.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .cache import Progress, StageCache, StageLog, default_cache_dir
+from .errors import OptionsError
+from .io import Character, Garment
+from .results import hash_arrays
+
+
+@dataclass
+class DressOptions:
+    """Options of :func:`dress` (all JSON-able).
+
+    size: None (1), a factor, [sx, sy, sz], or "auto" (from the fitted xyz scale s).
+    material: preset name for every garment that names none (schemas/materials.json).
+    frames / static_frames: transition frames proxy → proxy+D, then settling frames.
+    character_frames: how many of the last frames collide with the real character mesh.
+    cache_dir: stage cache folder (None disables caching). quiet: no progress output.
+    correspondence: "auto" (the networks; a missing model file falls back to nearest-point
+    projection, named in the result's fallbacks) or "nearest" (force that baseline).
+    """
+
+    size: object = None
+    material: str | None = None
+    frames: int = 30
+    static_frames: int = 10
+    character_frames: int = 6
+    cache_dir: str | None = field(default_factory=default_cache_dir)
+    quiet: bool = False
+    seed: int = 0
+    quality: str = "standard"
+    correspondence: str = "auto"
+
+    def validate(self) -> "DressOptions":
+        if not isinstance(self.frames, int) or self.frames < 2:
+            raise OptionsError(f"options.frames: must be an integer >= 2, got {self.frames!r}")
+        if not isinstance(self.static_frames, int) or self.static_frames < 0:
+            raise OptionsError(f"options.static_frames: must be an integer >= 0, got {self.static_frames!r}")
+        if not isinstance(self.character_frames, int) or not 0 <= self.character_frames <= self.frames + self.static_frames:
+            raise OptionsError("options.character_frames: must be an integer in [0, frames + static_frames]")
+        if self.correspondence not in ("auto", "nearest"):
+            raise OptionsError(f"options.correspondence: must be 'auto' or 'nearest', got {self.correspondence!r}")
+        if self.quality not in ("draft", "standard", "high"):
+            raise OptionsError(f"options.quality: must be draft, standard or high, got {self.quality!r}")
+        s = self.size
+        if s is not None and not (isinstance(s, str) and s == "auto"):
+            a = np.asarray(s, dtype=float) if not isinstance(s, str) else None
+            if a is None or a.shape not in ((), (3,)) or not np.isfinite(a).all() or (a <= 0.3).any() or (a > 3).any():
+                raise OptionsError(f"options.size: must be 'auto', a factor in (0.3, 3] or three of them, got {s!r}")
+        return self
+
+
+@dataclass
+class DressResult:
+    """What :func:`dress` returns.
+
+    garments: the input garments (their meshes keep topology, order, UVs and groups);
+    vertices: dressed positions per garment (N_i,3), internal frame (metres, y-up);
+    character: the input character; log: per-stage timings, cache hits, keys, fallbacks;
+    metrics: interpenetration ratio against the character, strain, etc.;
+    state: the cached stage results (for resize and rig transfer).
+    """
+
+    garments: list
+    vertices: list
+    character: Character
+    log: StageLog
+    metrics: dict
+    state: dict
+
+    def meshes(self):
+        """The dressed garments as :class:`sdk.mesh.Mesh` (input meshes with new positions)."""
+        return [g.mesh.with_vertices(v) for g, v in zip(self.garments, self.vertices)]
+
+    def manifest(self, outputs: dict | None = None) -> dict:
+        return {"ok": True, "sdk_version": __version__,
+                "character": self.character.mesh.source or self.character.mesh.name,
+                "garments": [g.mesh.source or g.mesh.name for g in self.garments],
+                "outputs": outputs or {}, "timings_s": {k: round(v, 3) for k, v in self.log.timings_s.items()},
+                "cache": dict(self.log.cache), "metrics": self.metrics,
+                "fallbacks": list(self.log.fallbacks), "warnings": list(self.log.warnings)}
+
+
+# ----------------------------------------------------------------------------- stages
+
+def combine_garments(garments: list) -> dict:
+    """Concatenate garments into one simulation mesh (vertex/face offsets, pieces, layers)."""
+    V, F, piece, layer, names, offs = [], [], [], [], [], [0]
+    pbase = 0
+    for gi, g in enumerate(garments):
+        V.append(g.vertices)
+        F.append(g.faces + offs[-1])
+        piece.append(g.piece + pbase)
+        layer.append(g.layer)
+        names += [f"{g.mesh.name}:{n}" for n in g.piece_names]
+        pbase += len(g.piece_names)
+        offs.append(offs[-1] + len(g.vertices))
+    return {"vertices": np.concatenate(V), "faces": np.concatenate(F), "piece": np.concatenate(piece),
+            "layer": np.concatenate(layer), "piece_names": names, "offsets": offs}
+
+
+def run_stages(garments: list, character: Character, options: DressOptions, body=None,
+               memory: dict | None = None) -> DressResult:
+    """Run (or load from the cache) every stage; see the module docstring.
+
+    memory: stage results of an earlier run in this process ((stage, key) -> result), so a
+    resize reuses them even without a disk cache.
+    """
+    from . import stages
+
+    opts = options.validate()
+    log = StageLog()
+    prog = Progress(opts.quiet)
+    cache = StageCache(opts.cache_dir, log, prog, memory)
+    if body is None:
+        from .body import load_default_body
+
+        body = load_default_body()
+    t_all = time.perf_counter()
+    outfit = combine_garments(garments)
+
+    gkey = hash_arrays(outfit["vertices"], outfit["faces"], stages.garment_model_id(opts.correspondence))
+    gcorr = cache.run("garment_corr", gkey, stages.GarmentCorrespondence,
+                      lambda: stages.garment_correspondence(outfit["vertices"], outfit["faces"], body,
+                                                            opts.correspondence))
+    if gcorr.method != "network" and opts.correspondence == "auto":
+        log.fallbacks.append(f"garment correspondence: {gcorr.method}")
+    fkey = hash_arrays(gkey, "fit_inside_v1")
+    gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
+                     lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
+
+    ckey = hash_arrays(character.vertices, character.faces, stages.body_model_id(opts.correspondence))
+    bcorr = cache.run("body_corr", ckey, stages.BodyCorrespondence,
+                      lambda: stages.body_correspondence(character.vertices, character.faces, body,
+                                                         opts.correspondence))
+    if bcorr.method != "network" and opts.correspondence == "auto":
+        log.fallbacks.append(f"body correspondence: {bcorr.method}")
+    cfkey = hash_arrays(ckey, "fit_character_v1")
+    cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
+                     lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
+
+    materials = [g.material if opts.material is None else opts.material for g in garments]
+    clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
+                        {"size": opts.size, "materials": materials, "frames": opts.frames,
+                         "static": opts.static_frames, "char_frames": opts.character_frames,
+                         "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
+    cloth = cache.run("cloth", clkey, stages.ClothResult,
+                      lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog))
+    log.timings_s["total"] = time.perf_counter() - t_all
+    V = cloth.vertices
+    verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
+    metrics = stages.dressing_metrics(verts, garments, character, cloth)
+    return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
+                       state={"garment_corr": gcorr, "garment_fit": gfit, "body_corr": bcorr,
+                              "character_fit": cfit, "cloth": cloth, "body": body,
+                              "memory": cache.memory, "options": opts})
+
+
+def _as_garments(garments) -> list:
+    from .io import load_garment
+
+    if isinstance(garments, (Garment, str, os.PathLike)):
+        garments = [garments]
+    out = []
+    for i, g in enumerate(garments):
+        g = load_garment(g) if isinstance(g, (str, os.PathLike)) else g
+        if not isinstance(g, Garment):
+            raise OptionsError(f"garments[{i}]: expected a path or an sdk.io.Garment, got {type(g).__name__}")
+        out.append(g)
+    # layer order: explicit layer ids win, else list order (inner first)
+    if len(out) > 1 and all(int(g.layer.max()) == 0 for g in out):
+        for i, g in enumerate(out):
+            g.layer = np.full(len(g.vertices), i, dtype=np.int64)
+    return out
+
+
+def dress(garments, character, options: DressOptions | None = None, body=None) -> DressResult:
+    """Dress one garment or a layered outfit (list, inner first) onto a posed character.
+
+    garments: path(s) or :class:`sdk.io.Garment`; character: path or :class:`sdk.io.Character`.
+    The result keeps each garment's vertex count, order, faces and UVs; only positions change.
+    """
+    from .io import load_character
+
+    gs = _as_garments(garments)
+    ch = load_character(character) if isinstance(character, (str, os.PathLike)) else character
+    if not isinstance(ch, Character):
+        raise OptionsError(f"character: expected a path or an sdk.io.Character, got {type(ch).__name__}")
+    return run_stages(gs, ch, options or DressOptions(), body=body)
+
+
+def resize(result: DressResult, size, options: DressOptions | None = None) -> DressResult:
+    """Re-dress ``result`` with a new garment size: only the cloth stage runs again.
+
+    size: a factor (1.05 = 5 % larger rest shape), [sx, sy, sz], or "auto" (from the fitted s).
+    """
+    from dataclasses import replace
+
+    opts = replace(options or result.state["options"], size=size)
+    return run_stages(result.garments, result.character, opts, body=result.state["body"],
+                      memory=result.state["memory"])
