@@ -1,0 +1,427 @@
+"""The two registration problems of the paper, solved with NLopt LD_LBFGS.
+
+* :func:`fit_to_character` — proxy+D (theta_b, beta_b, d, s) to a character mesh:
+  L = l_corres L_corres + l_b2s L_b2s + l_s2b L_s2b + l_shape |beta|^2 + l_d |d|^2 + l_s |s-1|^2
+      + l_lap |L d|^2 + joint-limit pose prior.
+  Staged: robust similarity from the correspondences -> per-part Procrustes pose -> (theta, beta,
+  s, transl) on correspondences -> + bidirectional point-to-surface distances (ICP-style outer
+  loop) -> + displacement d.
+* :func:`fit_inside_garment` — proxy (theta_c, beta_c) inside a rest-posed garment:
+  L = l_c2s L_c2s + l_shape |beta|^2 + joint-limit prior + l_lap L_lap + l_pene L_pene, where
+  L_pene penalises proxy vertices in front of the garment (signed distance to the plane of the
+  nearest garment face, outward normal) — robust to open, non-watertight garments.
+
+Correspondences are inputs, from any source: proxy surface points (face id (M,), barycentrics
+(M,3)) with confidence weights (M,), paired with character vertices (``char_index``) or with
+every garment vertex. Units: metres, y-up (the SDK frame). OPENBLAS_NUM_THREADS=1 recommended.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ...errors import InvalidMeshError, OptionsError
+from .geom import MeshProjector, boundary_vertices, face_normals, uniform_laplacian
+from .init import init_pose_by_parts, robust_similarity, root_alignment
+from .limits import joint_limits
+from .optim import Objective, Priors, diag_scales, run_lbfgs, whitening
+from .results import ProxyDFit, ProxyFit, array_hash, options_hash
+from .terms import (CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenaltyTerm,
+                    PairedPlaneTerm, bary_matrix, pairing_directions, selection_matrix)
+
+
+# ---- options ------------------------------------------------------------------------------
+
+@dataclass
+class CharacterFitOptions:
+    """Weights (data terms are weighted means of squared metres) and schedule of fit_to_character."""
+    w_corres: float = 1.0
+    w_b2s: float = 1.0
+    w_s2b: float = 1.0
+    w_shape: float = 1e-9
+    w_shape_box: float = 1e-5
+    shape_radius: float = 3.0
+    w_scale: float = 1e-6
+    w_disp: float = 1e-2
+    w_lap: float = 3.0
+    w_pose_limits: float = 1e-3
+    w_pose_l2: float = 1e-9
+    corres_sigma: float | None = 0.05      # Geman-McClure scale (m); None = least squares
+    icp_mu: float = 0.1                    # point-to-point share of the linearised ICP pairs
+    icp_tol: float = 1e-3                  # stop the rounds when a round gains less (relative)
+    n_b2s: int = 6000                      # character points used by L_b2s (subsampled)
+    n_s2b: int = 4000                      # proxy vertices used by L_s2b before d is added
+    trim: float = 3.0                      # drop pairs beyond trim x median distance ...
+    trim_min: float = 0.02                 # ... but never below this (m)
+    outer_pose: int = 4                    # ICP rounds for (theta, beta, s)
+    outer_disp: int = 2                    # ICP rounds with d
+    corres_rounds: int = 6                 # whitened L-BFGS restarts on the correspondences
+    maxeval_corres: int = 40               # evaluations per restart
+    maxeval_pose: int = 40
+    maxeval_disp: int = 100
+    fit_displacement: bool = True
+    seed: int = 0
+
+
+@dataclass
+class GarmentFitOptions:
+    """Weights and schedule of fit_inside_garment."""
+    w_c2s: float = 1.0
+    w_shape: float = 1e-8
+    w_shape_box: float = 1e-5
+    shape_radius: float = 3.0
+    w_pose_limits: float = 1e-3
+    w_pose_l2: float = 1e-8
+    w_lap: float = 1e-3
+    w_pene: float = 30.0
+    corres_sigma: float | None = 0.05
+    margin: float = 0.003                  # keep the proxy this far behind the garment (m)
+    cover_radius: float = 0.03             # proxy vertices this close (canonical) to a match are covered
+    pair_radius: float = 0.12              # ignore coverage pairs farther than this (m)
+    boundary_clearance: float = 0.02       # ... or whose garment point is this near an open edge
+    outer: int = 4
+    corres_rounds: int = 6
+    maxeval_corres: int = 40
+    maxeval_pene: int = 40
+    seed: int = 0
+
+
+# ---- helpers ------------------------------------------------------------------------------
+
+def _check_mesh(v, f, what):
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise InvalidMeshError(f"{what}: vertices must be a non-empty (N,3) array, got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise InvalidMeshError(f"{what}: vertices contain NaN or inf")
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+        raise InvalidMeshError(f"{what}: faces must be a non-empty (F,3) array, got {f.shape}")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InvalidMeshError(f"{what}: face indices out of range [0, {len(v)})")
+    return v, f
+
+
+def _check_corr(body, face_id, bary, weight, n, what):
+    face_id = np.asarray(face_id, dtype=np.int64).reshape(-1)
+    bary = np.asarray(bary, dtype=np.float64)
+    if face_id.shape != (n,) or bary.shape != (n, 3):
+        raise OptionsError(f"{what}: need face_id ({n},) and bary ({n},3), got {face_id.shape} "
+                           f"and {bary.shape}")
+    if n and (face_id.min() < 0 or face_id.max() >= len(body.faces)):
+        raise OptionsError(f"{what}: face ids out of range [0, {len(body.faces)})")
+    if not np.all(np.isfinite(bary)):
+        raise OptionsError(f"{what}: barycentrics contain NaN or inf")
+    w = np.ones(n) if weight is None else np.asarray(weight, dtype=np.float64).reshape(-1)
+    if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise OptionsError(f"{what}: weights must be ({n},) finite and >= 0")
+    if (w > 0).sum() < 10:
+        raise OptionsError(f"{what}: at least 10 correspondences with positive weight are needed, "
+                           f"got {(w > 0).sum()}")
+    return face_id, bary, w
+
+
+def _trim_weights(d, base_w, trim, trim_min):
+    thr = max(trim * float(np.median(d)), trim_min)
+    return np.where(d <= thr, base_w, 0.0), thr
+
+
+def _points_parts(body, S):
+    """Joint id (M,) whose part each surface point lies on (argmax of interpolated weights)."""
+    return np.asarray(np.argmax(S @ body.weights, axis=1)).ravel()
+
+
+def _schedule(sigma):
+    """Robust-scale annealing for the correspondence rounds: 0.3 m, 0.1 m, then ``sigma``."""
+    if sigma is None:
+        return None
+    return [x for x in (0.3, 0.1) if x > sigma] + [sigma]
+
+
+def _box_curvature(params, priors):
+    """Diagonal curvature of the active shape-box prior (betas beyond the radius)."""
+    if not priors.shape_box:
+        return 0.0
+    return 2.0 * priors.shape_box * (np.abs(params["betas"]) > priors.shape_radius)
+
+
+def _whitened_rounds(body, obj, params, active, w_data, prior_diag, rounds, maxeval, label,
+                     reports, corr=None, sigmas=None):
+    """Short L-BFGS runs, each in coordinates whitened at its start point (see
+    optim.whitening); stops when NLopt converges or a round gains < 1e-6 (relative) — after
+    the robust scale schedule ``sigmas`` (applied to ``corr``, annealed from nearly least
+    squares to the final robust scale so a poor start is not trapped) has run out."""
+    for r in range(rounds):
+        if sigmas:
+            corr.sigma = sigmas[min(r, len(sigmas) - 1)]
+        pd = dict(prior_diag, betas=prior_diag.get("betas", 0.0) + _box_curvature(params, obj.priors))
+        A = whitening(body, params, active, w_data, pd)
+        params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=maxeval,
+                                name=f"{label}{r}")
+        reports.append(rep)
+        annealing = bool(sigmas) and r < len(sigmas) - 1
+        if not annealing and (rep.stop_reason in ("SUCCESS", "FTOL_REACHED", "XTOL_REACHED") or
+                              rep.f_start - rep.f_end <= 1e-6 * max(rep.f_start, 1e-30)):
+            break
+    return params
+
+
+# ---- proxy+D to a character ---------------------------------------------------------------
+
+def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary, weight=None,
+                     options: CharacterFitOptions | None = None) -> ProxyDFit:
+    """Fit proxy+D (theta_b, beta_b, d, s, transl) to a character.
+
+    body: BodyModel; char_vertices (N,3) m, char_faces (F,3); correspondences: char_index (M,)
+    character vertex ids paired with proxy surface points (face_id (M,), bary (M,3)), weight (M,)
+    confidences (None = 1). Returns ProxyDFit; ``stats`` holds per-stage NLopt stop reasons.
+    """
+    opt = options or CharacterFitOptions()
+    t_start = time.perf_counter()
+    cv, cf = _check_mesh(char_vertices, char_faces, "character")
+    char_index = np.asarray(char_index, dtype=np.int64).reshape(-1)
+    if len(char_index) and (char_index.min() < 0 or char_index.max() >= len(cv)):
+        raise OptionsError(f"correspondences: char_index out of range [0, {len(cv)})")
+    face_id, bary, w = _check_corr(body, face_id, bary, weight, len(char_index), "correspondences")
+    rng = np.random.default_rng(opt.seed)
+    V, B = body.V, body.B
+    S = bary_matrix(body.faces, face_id, bary, V)
+    Y = cv[char_index]
+    lo, hi = joint_limits(body.joint_names)
+
+    # 1. robust similarity -> root rotation, uniform scale, translation
+    betas = np.zeros(B)
+    X = S @ body.v_template
+    R0, c0, t0 = robust_similarity(X, Y, w, with_scale=True)
+    part = _points_parts(body, S)
+    root = root_alignment(X, Y, w, part, c0)
+    if root is not None:
+        R0, t0 = root
+    J0 = body.J_template[0]
+    transl = t0 - c0 * (J0 - R0 @ J0)
+    scale = np.full(3, c0)
+    # 2. per-part Procrustes
+    pose = init_pose_by_parts(body, betas, X, part, (Y - transl) / scale, w, R0, lo, hi)
+    params = dict(pose=pose, betas=betas, transl=transl, scale=scale, displacement=None)
+
+    priors = Priors(shape=opt.w_shape, shape_box=opt.w_shape_box,
+                    shape_radius=opt.shape_radius, scale=opt.w_scale,
+                    pose_limits=opt.w_pose_limits, pose_l2=opt.w_pose_l2)
+    corr = CorrespondenceTerm(S=S, targets=Y, weight=w, sigma=opt.corres_sigma)
+    obj = Objective(body=body, terms={"corres": (opt.w_corres, corr)}, priors=priors,
+                    limits=(lo, hi))
+    prior_diag = dict(betas=2 * opt.w_shape, scale=2 * opt.w_scale)
+    reports = []
+    active = ("pose", "betas", "transl", "scale")
+    # 3. correspondences only; re-whitening between short L-BFGS runs acts like Gauss-Newton
+    #    steps and reaches the exact optimum in ~70 evaluations (vs >1000 without)
+    params = _whitened_rounds(body, obj, params, active, opt.w_corres, prior_diag,
+                              opt.corres_rounds, opt.maxeval_corres, "corres", reports,
+                              corr, _schedule(opt.corres_sigma))
+
+    # 4. + bidirectional point-to-surface distances, ICP-style rounds
+    char_proj = MeshProjector(cv, cf, dense=True)
+    char_fn = face_normals(cv, cf)
+    b2s_pts = cv if len(cv) <= opt.n_b2s else cv[np.sort(rng.choice(len(cv), opt.n_b2s,
+                                                                     replace=False))]
+    s2b_sub = np.arange(V) if V <= opt.n_s2b else np.sort(rng.choice(V, opt.n_s2b, replace=False))
+    proxy_proj = None
+
+    def pair_terms(params, s2b_idx):
+        nonlocal proxy_proj
+        verts = body.forward(params["pose"], params["betas"], params["transl"],
+                             params["displacement"], params["scale"]).vertices
+        if proxy_proj is None:
+            proxy_proj = MeshProjector(verts, body.faces)
+        else:
+            proxy_proj.update(verts)
+        fidx, fb, q, d2 = proxy_proj.query(b2s_pts)
+        wb, thr_b = _trim_weights(np.sqrt(d2), np.ones(len(b2s_pts)), opt.trim, opt.trim_min)
+        nb = pairing_directions(q, b2s_pts, face_normals(verts, body.faces[fidx]))
+        b2s = PairedPlaneTerm(S=bary_matrix(body.faces, fidx, fb, V), targets=b2s_pts,
+                              normals=nb, weight=wb, mu=opt.icp_mu)
+        p = verts[s2b_idx]
+        cfid, _, cq, d2s = char_proj.query(p)
+        ws, thr_s = _trim_weights(np.sqrt(d2s), np.ones(len(s2b_idx)), opt.trim, opt.trim_min)
+        ns = pairing_directions(p, cq, char_fn[cfid])
+        s2b = PairedPlaneTerm(S=selection_matrix(s2b_idx, V), targets=cq, normals=ns, weight=ws,
+                              mu=opt.icp_mu)
+        return b2s, s2b, dict(b2s_trim_m=thr_b, s2b_trim_m=thr_s,
+                              b2s_kept=float((wb > 0).mean()), s2b_kept=float((ws > 0).mean()),
+                              b2s_rms_m=float(np.sqrt(np.mean(d2[wb > 0]))),
+                              s2b_rms_m=float(np.sqrt(np.mean(d2s[ws > 0]))))
+
+    w_data = opt.w_corres + opt.w_b2s + opt.w_s2b
+
+    def icp(params, rounds, active, s2b_idx, maxeval, label, scales=None):
+        info = {}
+        for r in range(rounds):
+            A = whitening(body, params, active[:4], w_data, dict(
+                prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)))
+            b2s, s2b, info = pair_terms(params, s2b_idx)
+            obj.terms = {"corres": (opt.w_corres, corr), "b2s": (opt.w_b2s, b2s),
+                         "s2b": (opt.w_s2b, s2b)}
+            f_before = obj(params, want_grad=False)[0]
+            params, rep = run_lbfgs(obj, params, active, scales, whiten=A, maxeval=maxeval,
+                                    name=f"{label}{r}")
+            reports.append(rep)
+            if f_before - rep.f_end < opt.icp_tol * max(f_before, 1e-12):
+                break
+        return params, info
+
+    params, info = icp(params, opt.outer_pose, active, s2b_sub, opt.maxeval_pose, "pose_icp")
+
+    # 5. + displacement d (rest frame) with |d|^2 and Laplacian priors
+    d = np.zeros((V, 3))
+    if opt.fit_displacement:
+        L = uniform_laplacian(body.faces, V)
+        obj.L, obj.LtL = L, (L.T @ L).tocsr()
+        obj.priors = Priors(shape=opt.w_shape, shape_box=opt.w_shape_box,
+                            shape_radius=opt.shape_radius, scale=opt.w_scale,
+                            pose_limits=opt.w_pose_limits, pose_l2=opt.w_pose_l2,
+                            disp=opt.w_disp, disp_lap=opt.w_lap)
+        params["displacement"] = d
+        sc = dict(displacement=diag_scales(V, w_data, 2 * opt.w_disp / V))
+        params, info = icp(params, opt.outer_disp, active + ("displacement",), np.arange(V),
+                           opt.maxeval_disp, "disp_icp", sc)
+        d = params["displacement"]
+
+    final = obj(params, want_grad=False)
+    stats = dict(stop_reason=reports[-1].stop_reason, stages=[r.as_dict() for r in reports],
+                 n_evals=int(sum(r.n_evals for r in reports)),
+                 seconds=round(time.perf_counter() - t_start, 3), loss=float(final[0]),
+                 parts={k: float(v) for k, v in final[2].items()}, pairing=info,
+                 init=dict(similarity_scale=float(c0)),
+                 corres_residual_median_m=float(np.median(corr.residuals(
+                     body.forward(params["pose"], params["betas"], params["transl"], d,
+                                  params["scale"]).vertices))))
+    return ProxyDFit(theta_b=params["pose"], beta_b=params["betas"], d=d, s=params["scale"],
+                     transl=params["transl"], stats=stats,
+                     input_hash=array_hash(cv, cf, char_index, face_id, bary, w),
+                     options_hash=options_hash(asdict(opt)))
+
+
+# ---- proxy inside a garment ---------------------------------------------------------------
+
+def _orient_normals(gv, gf, targets_posed):
+    """Outward unit face normals of the garment: flip a connected component's winding when most
+    of its vertices' normals point towards the matched proxy points instead of away."""
+    fn = face_normals(gv, gf)
+    e = gf[:, [0, 1, 1, 2]].reshape(-1, 2)
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(gv), len(gv)))
+    n_comp, vlab = connected_components(adj, directed=False)
+    lab = vlab[gf[:, 0]]
+    cen = gv[gf].mean(1)
+    tgt = targets_posed[gf].mean(1)
+    vote = np.einsum("ij,ij->i", fn, cen - tgt)
+    flip = np.bincount(lab, weights=np.sign(vote), minlength=n_comp) < 0
+    return np.where(flip[lab][:, None], -fn, fn), int(flip.sum())
+
+
+def proxy_outside_garment(body_vertices, covered, gv, gf, outward, margin=0.0, pair_radius=0.12,
+                          boundary_clearance=0.02, projector=None, boundary_tree=None):
+    """Signed distances (M,) of covered proxy vertices to the plane of their nearest garment face
+    (> 0 = in front of the garment = outside it), with the mask of valid pairs."""
+    proj = projector or MeshProjector(gv, gf, k=4, dense=True)
+    p = body_vertices[covered]
+    fid, _, q, d2 = proj.query(p)
+    sd = np.einsum("ij,ij->i", p - gv[gf[fid, 0]], outward[fid])
+    valid = np.sqrt(d2) <= pair_radius
+    if boundary_tree is not None:
+        db, _ = boundary_tree.query(q)
+        valid &= db > boundary_clearance
+    return sd, valid, fid
+
+
+def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, weight=None,
+                       options: GarmentFitOptions | None = None) -> ProxyFit:
+    """Fit the proxy (theta_c, beta_c, transl) inside a rest-posed garment.
+
+    garment_vertices (N,3) m, garment_faces (F,3) (open meshes fine); correspondences per garment
+    vertex: face_id (N,), bary (N,3) on the proxy, weight (N,) confidences (None = 1).
+    Returns ProxyFit with ``stats['proxy_outside']`` (covered proxy vertices in front of the
+    garment) and per-stage NLopt stop reasons.
+    """
+    opt = options or GarmentFitOptions()
+    t_start = time.perf_counter()
+    gv, gf = _check_mesh(garment_vertices, garment_faces, "garment")
+    face_id, bary, w = _check_corr(body, face_id, bary, weight, len(gv), "garment correspondences")
+    V, B = body.V, body.B
+    S = bary_matrix(body.faces, face_id, bary, V)
+    lo, hi = joint_limits(body.joint_names)
+
+    # 1. rigid alignment (the garment's size is the body's: no free scale) + per-part pose
+    betas = np.zeros(B)
+    X = S @ body.v_template
+    R0, _, t0 = robust_similarity(X, gv, w, with_scale=False)
+    part = _points_parts(body, S)
+    root = root_alignment(X, gv, w, part, 1.0)
+    if root is not None:
+        R0, t0 = root
+    J0 = body.J_template[0]
+    transl = t0 - (J0 - R0 @ J0)
+    pose = init_pose_by_parts(body, betas, X, part, gv - transl, w, R0, lo, hi)
+    params = dict(pose=pose, betas=betas, transl=transl, scale=None, displacement=None)
+
+    corr = CorrespondenceTerm(S=S, targets=gv, weight=w, sigma=opt.corres_sigma)
+    L = uniform_laplacian(body.faces, V)
+    lap = LaplacianPreservationTerm(L=L, rest_norm=np.linalg.norm(L @ body.v_template, axis=1))
+    priors = Priors(shape=opt.w_shape, shape_box=opt.w_shape_box, shape_radius=opt.shape_radius,
+                    pose_limits=opt.w_pose_limits, pose_l2=opt.w_pose_l2)
+    obj = Objective(body=body, terms={"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap)},
+                    priors=priors, limits=(lo, hi))
+    active = ("pose", "betas", "transl")
+    prior_diag = dict(betas=2 * opt.w_shape)
+    reports = []
+    params = _whitened_rounds(body, obj, params, active, opt.w_c2s, prior_diag,
+                              opt.corres_rounds, opt.maxeval_corres, "c2s", reports,
+                              corr, _schedule(opt.corres_sigma))
+
+    # 2. coverage: proxy vertices near the matched part of the proxy (canonical space)
+    dcov, _ = cKDTree(S @ body.canonical).query(body.canonical)
+    covered = np.where(dcov <= opt.cover_radius)[0]
+    verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
+    outward, n_flipped = _orient_normals(gv, gf, S @ verts)
+    gproj = MeshProjector(gv, gf, k=4, dense=True)
+    bnd = boundary_vertices(gf, len(gv))
+    btree = cKDTree(gv[bnd]) if bnd.any() else None
+
+    # 3. + penetration term, ICP-style rounds (re-pair covered vertices with garment faces)
+    for r in range(opt.outer):
+        verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
+        sd, valid, fid = proxy_outside_garment(verts, covered, gv, gf, outward, 0.0,
+                                               opt.pair_radius, opt.boundary_clearance,
+                                               gproj, btree)
+        idx = covered[valid]
+        pene = OutsidePenaltyTerm(idx=idx, anchor=gv[gf[fid[valid], 0]],
+                                  normal=outward[fid[valid]], margin=opt.margin)
+        obj.terms = {"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap),
+                     "pene": (opt.w_pene, pene)}
+        f_before = obj(params, want_grad=False)[0]
+        A = whitening(body, params, active, opt.w_c2s, prior_diag)
+        params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=opt.maxeval_pene,
+                                name=f"pene{r}")
+        reports.append(rep)
+        if f_before - rep.f_end < 1e-4 * max(f_before, 1e-12) and r > 0:
+            break
+
+    verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
+    sd, valid, _ = proxy_outside_garment(verts, covered, gv, gf, outward, 0.0, opt.pair_radius,
+                                         opt.boundary_clearance, gproj, btree)
+    final = obj(params, want_grad=False)
+    stats = dict(stop_reason=reports[-1].stop_reason, stages=[r.as_dict() for r in reports],
+                 n_evals=int(sum(r.n_evals for r in reports)),
+                 seconds=round(time.perf_counter() - t_start, 3), loss=float(final[0]),
+                 parts={k: float(v) for k, v in final[2].items()},
+                 covered_vertices=int(len(covered)), checked_pairs=int(valid.sum()),
+                 proxy_outside=int(np.sum(sd[valid] > 0)),
+                 max_outside_m=float(max(sd[valid].max(), 0.0)) if valid.any() else 0.0,
+                 flipped_components=n_flipped)
+    return ProxyFit(theta_c=params["pose"], beta_c=params["betas"], transl=params["transl"],
+                    stats=stats, input_hash=array_hash(gv, gf, face_id, bary, w),
+                    options_hash=options_hash(asdict(opt)))

@@ -1,0 +1,299 @@
+"""The objective assembly (data terms on posed vertices + priors on parameters) and the NLopt
+LD_LBFGS driver with analytic gradients from the body model's vjp."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import nlopt
+import numpy as np
+
+from ...errors import RegistrationError
+from .limits import limit_penalty
+from .terms import displacement_laplacian
+
+NLOPT_RESULTS = {1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED",
+                 5: "MAXEVAL_REACHED", 6: "MAXTIME_REACHED", -1: "FAILURE",
+                 -2: "INVALID_ARGS", -3: "OUT_OF_MEMORY", -4: "ROUNDOFF_LIMITED",
+                 -5: "FORCED_STOP"}
+
+GROUPS = ("pose", "betas", "transl", "scale", "displacement")
+
+
+@dataclass
+class Priors:
+    """Weights of the parameter priors (0 disables). Units: shape ||beta||^2 (a weak pull to
+    the mean), shape_box squared excess of |beta| over shape_radius (the linear shape space
+    extrapolates into monsters beyond ~3 sd), scale ||s-1||^2,
+    pose_limits rad^2 of violation, pose_l2 rad^2 (non-root joints), disp mean |d|^2 (m^2),
+    disp_lap mean |L d|^2 (m^2)."""
+    shape: float = 0.0
+    shape_box: float = 0.0          # sum relu(|beta| - shape_radius)^2: keeps betas realistic
+    shape_radius: float = 3.0
+    scale: float = 0.0
+    pose_limits: float = 0.0
+    pose_l2: float = 0.0
+    disp: float = 0.0
+    disp_lap: float = 0.0
+
+
+@dataclass
+class Objective:
+    """Sum of weighted data terms (callables verts (V,3) -> (value, dverts)) and priors."""
+    body: object
+    terms: dict                      # name -> (weight, term)
+    priors: Priors
+    limits: tuple                    # (lo, hi) (J,3)
+    L: object = None                 # uniform Laplacian (for disp_lap)
+    LtL: object = None
+    n_evals: int = 0
+
+    def __call__(self, p: dict, want_grad: bool = True):
+        """p: dict(pose, betas, transl, scale, displacement). Returns (total, grads, parts)."""
+        body = self.body
+        out = body.forward(p["pose"], p["betas"], p["transl"], p["displacement"], p["scale"],
+                           keep_cache=want_grad)
+        self.n_evals += 1
+        verts = out.vertices
+        total = 0.0
+        parts = {}
+        dV = np.zeros_like(verts)
+        for name, (w, term) in self.terms.items():
+            if w == 0:
+                continue
+            val, g = term(verts)
+            parts[name] = val
+            total += w * val
+            if want_grad:
+                dV += w * g
+        pr = self.priors
+        grads = None
+        if want_grad:
+            grads = body.vjp(p, dV, None, out=out)
+        if pr.shape:
+            b = p["betas"]
+            parts["shape"] = float(b @ b)
+            total += pr.shape * parts["shape"]
+            if want_grad:
+                grads["betas"] = grads["betas"] + 2.0 * pr.shape * b
+        if pr.shape_box:
+            b = p["betas"]
+            ex = np.maximum(np.abs(b) - pr.shape_radius, 0.0)
+            parts["shape_box"] = float(ex @ ex)
+            total += pr.shape_box * parts["shape_box"]
+            if want_grad:
+                grads["betas"] = grads["betas"] + 2.0 * pr.shape_box * ex * np.sign(b)
+        if pr.scale and p["scale"] is not None:
+            ds = p["scale"] - 1.0
+            parts["scale"] = float(ds @ ds)
+            total += pr.scale * parts["scale"]
+            if want_grad:
+                grads["scale"] = grads["scale"] + 2.0 * pr.scale * ds
+        if pr.pose_limits:
+            val, g = limit_penalty(p["pose"], *self.limits)
+            parts["pose_limits"] = val
+            total += pr.pose_limits * val
+            if want_grad:
+                grads["pose"] = grads["pose"] + pr.pose_limits * g
+        if pr.pose_l2:
+            q = p["pose"][1:]
+            parts["pose_l2"] = float(np.sum(q * q))
+            total += pr.pose_l2 * parts["pose_l2"]
+            if want_grad:
+                grads["pose"] = grads["pose"].copy()
+                grads["pose"][1:] += 2.0 * pr.pose_l2 * q
+        d = p["displacement"]
+        if d is not None and pr.disp:
+            parts["disp"] = float(np.sum(d * d) / len(d))
+            total += pr.disp * parts["disp"]
+            if want_grad:
+                grads["displacement"] = grads["displacement"] + (2.0 * pr.disp / len(d)) * d
+        if d is not None and pr.disp_lap:
+            val, g = displacement_laplacian(self.L, self.LtL, d)
+            parts["disp_lap"] = val
+            total += pr.disp_lap * val
+            if want_grad:
+                grads["displacement"] = grads["displacement"] + pr.disp_lap * g
+        return total, grads, parts
+
+
+def _vertex_jacobian(body, params, groups, eps=1e-6):
+    """Forward-difference Jacobian of the posed vertices w.r.t. the global parameter groups:
+    (3V, n) with columns in group order; one forward per parameter (~100 of them)."""
+    base = body.forward(params["pose"], params["betas"], params["transl"],
+                        params["displacement"], params["scale"]).vertices.reshape(-1)
+    cols = []
+    for g in groups:
+        x = np.array(params[g] if params[g] is not None else np.ones(3), dtype=np.float64)
+        flat = x.reshape(-1)
+        for i in range(x.size):
+            xx = flat.copy()
+            xx[i] += eps
+            p = dict(params)
+            p[g] = xx.reshape(x.shape)
+            v = body.forward(p["pose"], p["betas"], p["transl"], p["displacement"],
+                             p["scale"]).vertices.reshape(-1)
+            cols.append((v - base) / eps)
+    return np.stack(cols, axis=1)
+
+
+def whitening(body, params: dict, groups: tuple, data_weight: float = 1.0,
+              prior_diag: dict | None = None) -> np.ndarray:
+    """Linear change of variables p = p0 + A y for the global parameters (pose, betas, transl,
+    scale) that makes the Gauss-Newton Hessian of a mean-squared vertex term the identity
+    (A = H^-1/2 via an eigendecomposition, H = 2 w J^T J / V + prior curvature).
+
+    Why: the 98 global parameters are badly scaled (a finger rotation or the 20th beta moves the
+    surface 100x less than the root translation) and strongly coupled (stature beta vs the y
+    scale), and L-BFGS alone then needs thousands of evaluations. In these coordinates it
+    converges in tens. Returns A (n, n)."""
+    Jm = _vertex_jacobian(body, params, groups)
+    H = 2.0 * data_weight * (Jm.T @ Jm) / body.V
+    if prior_diag:
+        d = np.concatenate([np.broadcast_to(np.asarray(prior_diag.get(g, 0.0), dtype=np.float64),
+                                            np.shape(params[g] if params[g] is not None else np.ones(3))).reshape(-1)
+                            for g in groups])
+        H = H + np.diag(d)
+    H = 0.5 * (H + H.T)
+    lam, U = np.linalg.eigh(H)
+    lam = np.maximum(lam, 1e-10 * max(lam.max(), 1e-30))       # ridge for flat directions
+    return U / np.sqrt(lam)[None, :] @ U.T
+
+
+def diag_scales(n_vertices: int, data_weight: float, prior_curv: float = 0.0) -> float:
+    """Scale of displacement entries (each touches one vertex): 1/sqrt(2 w / V + prior)."""
+    return float(1.0 / np.sqrt(2.0 * data_weight / n_vertices + prior_curv))
+
+
+@dataclass
+class StageReport:
+    """What one NLopt run did."""
+    name: str
+    stop_reason: str
+    n_evals: int
+    seconds: float
+    f_start: float
+    f_end: float
+    parts: dict = field(default_factory=dict)
+
+    def as_dict(self):
+        return dict(name=self.name, stop_reason=self.stop_reason, n_evals=self.n_evals,
+                    seconds=round(self.seconds, 4), f_start=self.f_start, f_end=self.f_end,
+                    parts=self.parts)
+
+
+def run_lbfgs(objective: Objective, params: dict, active: tuple, scales: dict | None = None, *,
+              whiten: np.ndarray | None = None, bounds: dict | None = None,
+              maxeval: int = 200, ftol_rel: float = 1e-10,
+              xtol_rel: float = 1e-10, maxtime: float | None = None, vector_storage: int = 10,
+              name: str = "stage") -> tuple[dict, StageReport]:
+    """Minimise ``objective`` over the ``active`` parameter groups with NLopt LD_LBFGS.
+
+    ``scales[g]`` divides group g into the optimiser's variables (conditioning). ``whiten``: an
+    (n,n) matrix A from :func:`whitening` for the leading non-displacement groups of ``active``
+    (their variables become y with p = p0 + A y; bounds then apply to the other groups only).
+    ``bounds[g] = (lo, hi)`` arrays in parameter units. Returns (best params, report); never returns
+    non-finite parameters (a non-finite evaluation stops the run with FORCED_STOP and the best
+    finite point is kept)."""
+    shapes = {g: np.shape(params[g]) for g in active}
+    sizes = {g: int(np.prod(shapes[g])) for g in active}
+    n = sum(sizes.values())
+    scales = scales or {}
+    sc = {g: np.broadcast_to(np.asarray(scales.get(g, 1.0), dtype=np.float64),
+                             shapes[g]).reshape(-1) for g in active}
+    wg = ()
+    if whiten is not None:
+        wg = tuple(g for g in active if g != "displacement")
+        nw = sum(sizes[g] for g in wg)
+        if whiten.shape != (nw, nw):
+            raise RegistrationError(f"{name}: whitening matrix {whiten.shape} != ({nw},{nw})")
+        p0w = np.concatenate([np.asarray(params[g], dtype=np.float64).reshape(-1) for g in wg])
+    rest = tuple(g for g in active if g not in wg)
+    nw = sum(sizes[g] for g in wg)
+
+    def unpack(x):
+        p = dict(params)
+        if wg:
+            pw = p0w + whiten @ x[:nw]
+            o = 0
+            for g in wg:
+                p[g] = pw[o:o + sizes[g]].reshape(shapes[g])
+                o += sizes[g]
+        o = nw
+        for g in rest:
+            p[g] = (x[o:o + sizes[g]] * sc[g]).reshape(shapes[g])
+            o += sizes[g]
+        return p
+
+    def pack_grad(gr):
+        parts = []
+        if wg:
+            parts.append(whiten.T @ np.concatenate([np.asarray(gr[g]).reshape(-1) for g in wg]))
+        parts += [np.asarray(gr[g]).reshape(-1) * sc[g] for g in rest]
+        return np.concatenate(parts)
+
+    x0 = np.concatenate([np.zeros(nw)] + [np.asarray(params[g], dtype=np.float64).reshape(-1)
+                                          / sc[g] for g in rest])
+    best = {"f": np.inf, "x": x0.copy(), "parts": {}}
+    state = {"nonfinite": False, "f0": None}
+
+    def f(x, grad):
+        p = unpack(x)
+        val, gr, parts = objective(p, want_grad=grad.size > 0)
+        if state["f0"] is None:
+            state["f0"] = val
+        if grad.size > 0:
+            gx = pack_grad(gr)
+            if not np.all(np.isfinite(gx)):
+                val = np.nan
+            else:
+                grad[:] = gx
+        if not np.isfinite(val):
+            state["nonfinite"] = True
+            raise nlopt.ForcedStop("non-finite objective")
+        if val < best["f"]:
+            best.update(f=val, x=x.copy(), parts=parts)
+        return float(val)
+
+    opt = nlopt.opt(nlopt.LD_LBFGS, n)
+    opt.set_vector_storage(vector_storage)
+    opt.set_min_objective(f)
+    opt.set_maxeval(maxeval)
+    opt.set_ftol_rel(ftol_rel)
+    opt.set_xtol_rel(xtol_rel)
+    if maxtime:
+        opt.set_maxtime(maxtime)
+    if bounds:
+        lo = np.full(n, -np.inf)
+        hi = np.full(n, np.inf)
+        o = nw
+        for g in rest:
+            if g in bounds:
+                b_lo, b_hi = bounds[g]
+                lo[o:o + sizes[g]] = np.broadcast_to(b_lo, shapes[g]).reshape(-1) / sc[g]
+                hi[o:o + sizes[g]] = np.broadcast_to(b_hi, shapes[g]).reshape(-1) / sc[g]
+            o += sizes[g]
+        x0 = np.clip(x0, lo, hi)
+        opt.set_lower_bounds(lo)
+        opt.set_upper_bounds(hi)
+    e0 = objective.n_evals
+    t0 = time.perf_counter()
+    try:
+        opt.optimize(x0)
+        reason = NLOPT_RESULTS.get(opt.last_optimize_result(), str(opt.last_optimize_result()))
+    except nlopt.RoundoffLimited:
+        reason = "ROUNDOFF_LIMITED"
+    except nlopt.ForcedStop:
+        reason = "FORCED_STOP_NONFINITE" if state["nonfinite"] else "FORCED_STOP"
+    except (RuntimeError, ValueError) as e:       # nlopt.failure and friends
+        reason = f"FAILURE ({e})"
+    if not np.isfinite(best["f"]):
+        raise RegistrationError(f"{name}: NLopt found no finite objective value (stop: {reason})")
+    p = unpack(best["x"])
+    for g in active:
+        if not np.all(np.isfinite(p[g])):
+            raise RegistrationError(f"{name}: non-finite '{g}' after optimisation ({reason})")
+    rep = StageReport(name=name, stop_reason=reason, n_evals=objective.n_evals - e0,
+                      seconds=time.perf_counter() - t0, f_start=float(state["f0"] or np.nan),
+                      f_end=float(best["f"]), parts={k: float(v) for k, v in best["parts"].items()})
+    return p, rep

@@ -1,0 +1,193 @@
+"""Synthetic registration cases with known answers, built from the proxy body itself (NumPy only,
+deterministic from a seed): posed / shaped / scaled characters with optional stylisation, and
+simple garments made by offsetting part of the posed proxy surface along its normals. Used by the
+tests and bench/register.py; never shipped data.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geom import vertex_faces, vertex_normals
+from .limits import joint_limits
+
+GARMENT_PARTS = {
+    "shirt": ["pelvis", "spine1", "spine2", "spine3", "left_collar", "right_collar",
+              "left_shoulder", "right_shoulder"],
+    "longsleeve": ["pelvis", "spine1", "spine2", "spine3", "left_collar", "right_collar",
+                   "left_shoulder", "right_shoulder", "left_elbow", "right_elbow"],
+    "shorts": ["pelvis", "left_hip", "right_hip"],
+    "trousers": ["pelvis", "left_hip", "right_hip", "left_knee", "right_knee"],
+    "dress": ["pelvis", "spine1", "spine2", "spine3", "left_hip", "right_hip"],
+}
+
+
+@dataclass
+class SyntheticCase:
+    """A target mesh with known proxy parameters and ground-truth correspondences.
+
+    vertices (N,3), faces (F,3); corr_index (M,) target vertex ids; face_id (M,), bary (M,3)
+    proxy surface points; params: the generating parameters (pose, betas, transl, scale,
+    displacement); source_vertex (N,) proxy vertex each target vertex came from (-1 if none)."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    corr_index: np.ndarray
+    face_id: np.ndarray
+    bary: np.ndarray
+    params: dict
+    source_vertex: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def vertex_surface_points(body, vidx):
+    """(face_id, bary) placing each proxy vertex vidx (M,) on one of its faces (one-hot bary)."""
+    vf = vertex_faces(body.faces, body.V, max_deg=12)
+    fid = vf[vidx, 0]
+    corner = np.argmax(body.faces[fid] == np.asarray(vidx)[:, None], axis=1)
+    bary = np.zeros((len(vidx), 3))
+    bary[np.arange(len(vidx)), corner] = 1.0
+    return fid, bary
+
+
+def random_pose(body, rng, amount: float = 0.35, root_yaw: float = np.pi):
+    """A pose inside the joint limits: per-joint normal noise (rad) clipped to the limits, with a
+    random root yaw in [-root_yaw, root_yaw] and small root tilt."""
+    lo, hi = joint_limits(body.joint_names)
+    pose = rng.normal(scale=amount, size=(body.J, 3))
+    pose = np.clip(pose, np.where(np.isfinite(lo), lo, -3), np.where(np.isfinite(hi), hi, 3))
+    pose[0] = [rng.normal(scale=0.1), rng.uniform(-root_yaw, root_yaw), rng.normal(scale=0.1)]
+    # fingers/toes barely observable: keep them quiet
+    for n in ("left_hand", "right_hand", "left_foot", "right_foot"):
+        pose[body.joint_names.index(n)] *= 0.3
+    return pose
+
+
+def stylise_displacement(body, betas, kind: str, strength: float = 1.0):
+    """Rest-frame displacement (V,3) for a stylised body: 'big_head' (head scaled 1.35x about the
+    head joint), 'short_legs' (everything below the hips compressed 20 % towards hip height),
+    'long_arms' (forearms and hands pushed 15 % further from the shoulder): cartoon proportions
+    that pose, shape and scale alone cannot reach."""
+    Jr = body.J_template + np.einsum("jcb,b->jc", body.J_shapedirs, betas)
+    v = body.v_template + body.shapedirs @ betas
+    W = body.weights
+    names = body.joint_names
+    d = np.zeros_like(v)
+    if kind == "big_head":
+        j = names.index("head")
+        k = 0.35 * strength
+        wh = W[:, j] + W[:, names.index("neck")] * 0.3
+        d = wh[:, None] * k * (v - Jr[j])
+    elif kind == "short_legs":
+        # compress y below the hips by 20 % towards the hip height
+        hy = Jr[names.index("left_hip"), 1]
+        below = np.clip((hy - v[:, 1]) / 0.1, 0, 1)
+        d[:, 1] = below * 0.2 * strength * (hy - v[:, 1])
+    elif kind == "long_arms":
+        for side in ("left", "right"):
+            js = [names.index(f"{side}_{p}") for p in ("elbow", "wrist", "hand")]
+            sh = Jr[names.index(f"{side}_shoulder")]
+            wa = W[:, js].sum(1)
+            d += wa[:, None] * 0.15 * strength * (v - sh)
+    else:
+        raise ValueError(f"unknown stylisation {kind!r}")
+    return d
+
+
+def make_character(body, seed: int, pose_amount: float = 0.25, beta_std: float = 1.0,
+                   scale_range: tuple = (0.85, 1.2), stylise: str | None = None,
+                   noise: float = 0.0, drop_frac: float = 0.0) -> SyntheticCase:
+    """A posed, shaped, per-axis scaled (optionally stylised) proxy as the 'character'. Its
+    topology is the proxy's, with a share ``drop_frac`` of faces removed (holes, as in real
+    meshes) and vertex noise ``noise`` (m). Correspondences: every kept vertex."""
+    rng = np.random.default_rng(seed)
+    pose = random_pose(body, rng, pose_amount)
+    betas = rng.normal(scale=beta_std, size=body.B)
+    scale = rng.uniform(*scale_range, size=3)
+    transl = rng.normal(scale=0.3, size=3)
+    disp = None if stylise is None else stylise_displacement(body, betas, stylise)
+    out = body.forward(pose, betas, transl, disp, scale)
+    verts = out.vertices + rng.normal(scale=noise, size=out.vertices.shape) if noise else out.vertices
+    faces = body.faces
+    if drop_frac:
+        faces = faces[rng.random(len(faces)) >= drop_frac]
+    used = np.unique(faces)
+    fid, bary = vertex_surface_points(body, used)
+    return SyntheticCase(vertices=verts, faces=faces, corr_index=used, face_id=fid, bary=bary,
+                         params=dict(pose=pose, betas=betas, transl=transl, scale=scale,
+                                     displacement=disp),
+                         source_vertex=np.arange(body.V), info=dict(seed=seed, stylise=stylise))
+
+
+def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.025),
+                 beta_std: float = 0.8, arm_abduction: tuple = (-0.1, 0.9)) -> SyntheticCase:
+    """A rest-posed synthetic garment: the faces of the proxy parts of ``kind`` (see
+    GARMENT_PARTS), posed in an A/T-like garment pose (random shoulder abduction in
+    ``arm_abduction`` rad above the proxy's A-pose, small noise elsewhere) on a random shape,
+    offset outward along the vertex normals by a smoothly varying ease in ``ease`` (m).
+    Correspondences: each garment vertex -> its source proxy vertex. Open mesh (cut at the part
+    boundaries)."""
+    rng = np.random.default_rng(seed)
+    names = body.joint_names
+    parts = [names.index(n) for n in GARMENT_PARTS[kind]]
+    betas = rng.normal(scale=beta_std, size=body.B)
+    pose = np.zeros((body.J, 3))
+    ab = rng.uniform(*arm_abduction)
+    pose[names.index("left_shoulder"), 2] = ab
+    pose[names.index("right_shoulder"), 2] = -ab
+    for j in range(1, body.J):
+        pose[j] += rng.normal(scale=0.03, size=3)
+    transl = np.array([0.0, 1.0, 0.0]) + rng.normal(scale=0.02, size=3)
+    out = body.forward(pose, betas, transl)
+    keepf = np.isin(body.vertex_part24[body.faces], parts).all(1)
+    faces_full = body.faces[keepf]
+    used = np.unique(faces_full)
+    remap = np.full(body.V, -1)
+    remap[used] = np.arange(len(used))
+    n = vertex_normals(out.vertices, body.faces)
+    # smooth ease field: a few random low-frequency waves over the canonical body
+    c = body.canonical[used]
+    phase = rng.uniform(0, 2 * np.pi, size=3)
+    freq = rng.uniform(2, 6, size=3)
+    wave = np.mean([np.sin(freq[i] * c[:, i] + phase[i]) for i in range(3)], axis=0)
+    e = ease[0] + (ease[1] - ease[0]) * (0.5 + 0.5 * wave)
+    gv = out.vertices[used] + e[:, None] * n[used]
+    fid, bary = vertex_surface_points(body, used)
+    return SyntheticCase(vertices=gv, faces=remap[faces_full], corr_index=np.arange(len(used)),
+                         face_id=fid, bary=bary,
+                         params=dict(pose=pose, betas=betas, transl=transl, scale=None,
+                                     displacement=None),
+                         source_vertex=used, info=dict(seed=seed, kind=kind, arm_abduction=ab,
+                                                       ease_mean=float(e.mean())))
+
+
+def corrupt_correspondences(body, face_id, bary, seed: int, swap_frac: float = 0.0,
+                            outlier_frac: float = 0.0, jitter: float = 0.0):
+    """Simulated prediction errors on (face_id, bary): a share ``swap_frac`` of points swapped to
+    their left/right mirror (the typical failure of correspondence networks), ``outlier_frac``
+    moved to random proxy points, and barycentric jitter of the rest moved to a random nearby
+    face (``jitter`` = probability). Returns new (face_id, bary, corrupted mask)."""
+    rng = np.random.default_rng(seed)
+    fid = face_id.copy()
+    b = bary.copy()
+    M = len(fid)
+    bad = np.zeros(M, dtype=bool)
+    if swap_frac:
+        sel = rng.random(M) < swap_frac
+        # mirror the dominant corner vertex and re-place it on one of its faces
+        v = body.faces[fid[sel], np.argmax(b[sel], axis=1)]
+        f2, b2 = vertex_surface_points(body, body.mirror[v])
+        fid[sel], b[sel] = f2, b2
+        bad |= sel
+    if outlier_frac:
+        sel = (rng.random(M) < outlier_frac) & ~bad
+        fid[sel] = rng.integers(0, len(body.faces), sel.sum())
+        r = rng.dirichlet(np.ones(3), sel.sum())
+        b[sel] = r
+        bad |= sel
+    if jitter:
+        sel = (rng.random(M) < jitter) & ~bad
+        v = body.faces[fid[sel], rng.integers(0, 3, sel.sum())]
+        f2, b2 = vertex_surface_points(body, v)
+        fid[sel], b[sel] = f2, b2
+    return fid, b, bad
