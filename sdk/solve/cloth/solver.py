@@ -1,0 +1,705 @@
+"""XPBD cloth fitting along a body sequence (NumPy, vectorised).
+
+One frame of the body sequence = ``n`` substeps ("small steps": one constraint iteration
+per substep by default).  Per substep::
+
+    v += g h;  v *= exp(-damping h);  |v| <= max_velocity
+    x* = x + v h  (+ body motion near the body, applied in a moving frame: see follow_body)
+    pins;  stretch (tension / compression compliances);  dihedral bending
+    body contact (closest point on the body triangles at this substep, thickness, capped
+                  push-out for points already inside, static / dynamic friction)
+    cloth-cloth contact (vertex-triangle, layer order)
+    v = (x* - x) / h
+
+Per frame: the collider surface is sampled into a ``cKDTree`` once; substeps test a few
+candidate triangles per cloth vertex against the body blended linearly between frames.
+The substep count grows with the body's motion in the frame so no body point moves more
+than half the contact thickness per substep (thin limbs do not tunnel through cloth).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from ...errors import InvalidMeshError, OptionsError, SimulationError
+from ..transition import BodySequence
+from .collider import SurfaceFrame, SurfaceTopology, full_projection, project
+from .constraints import BendSet, StretchSet
+from .materials import Material, resolve_material
+from .proximity import find_pairs, project_pairs
+from .topology import (bending_stencils, face_areas, face_pieces, lumped_masses,
+                       nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
+                       vertex_from_faces)
+
+SCHEMA_VERSION = 1
+_EPS = 1e-12
+
+
+# ----------------------------------------------------------------------------- inputs
+@dataclass
+class Pins:
+    """Pinned / attached vertices.
+
+    indices (K,) int.  targets: None (hold the initial positions), (K,3) fixed world
+    positions, or (T,K,3) one per frame (blended over substeps).  attach_to_body: the pins
+    ride on the body surface point they start nearest to (plus their initial offset), e.g.
+    a waistband.  compliance 0 = hard pins (infinite mass); > 0 = soft attachment (m/N).
+    """
+    indices: np.ndarray
+    targets: np.ndarray | None = None
+    attach_to_body: bool = False
+    compliance: float = 0.0
+
+
+@dataclass
+class ClothOptions:
+    """Solver options (all JSON-serialisable; defaults tuned for garment fitting).
+
+    Lengths in metres, times in seconds.
+    material: preset name, or dict {"preset": name, **overrides}, or a full parameter dict.
+    piece_materials: {piece id or piece name: material spec} overriding ``material``.
+    fps: frames per second of the body sequence (sets the frame time step).
+    substeps / max_substeps: substeps per frame (more when the body moves fast).
+    iterations: constraint passes per substep.  method: "jacobi" | "gauss_seidel".
+    relaxation: Jacobi over-relaxation factor (1 = plain averaging).
+    body_thickness: cloth-body contact distance.  max_pushout: per-substep cap on the
+      push-out of points that are already inside the body (initial penetration is undone
+      gradually while the body morphs).
+    friction_scale: multiplies the material friction coefficients.
+    damping: None (material) or a velocity decay rate 1/s.  max_velocity: speed clamp m/s.
+    self_collision: "auto" (between pieces / layers when there are several), "pieces" (same),
+      "all" (also within a piece), or "off".  cloth_thickness: cloth-cloth contact distance.
+    layer_weight: inverse-mass factor of the inner side in layer contacts (<1 = the outer
+      layer gives way).
+    follow_body: 0..1, how much cloth near the body is carried along with the body's motion
+      (in a moving frame, so it adds no momentum); fades to 0 at follow_radius from it.
+    resize: None, a uniform factor, [sx, sy, sz], or "auto" (the sequence's fitted scale s):
+      scales the rest shape (rest lengths and rest bending angles).
+    collision_band: cloth vertices farther than this (plus the frame's motion) from the body
+      skip the per-substep contact test.
+    k_candidates: candidate triangles per vertex per frame.  sample_spacing: surface sample
+      spacing of the collider search tree.
+    keep_frames: store every frame's positions (float32) in the result.
+    """
+    material: object = "cotton"
+    piece_materials: dict = field(default_factory=dict)
+    fps: float = 30.0
+    substeps: int = 10
+    max_substeps: int = 40
+    iterations: int = 1
+    method: str = "jacobi"
+    relaxation: float = 1.5
+    gravity: tuple = (0.0, -9.81, 0.0)
+    body_thickness: float = 0.004
+    max_pushout: float = 0.001
+    friction_scale: float = 1.0
+    damping: float | None = None
+    max_velocity: float = 3.0
+    self_collision: str = "auto"
+    cloth_thickness: float = 0.003
+    layer_weight: float = 0.25
+    follow_body: float = 1.0
+    follow_radius: float = 0.05
+    resize: object = None
+    collision_band: float = 0.03
+    k_candidates: int = 6
+    sample_spacing: float = 0.02
+    keep_frames: bool = False
+
+    def validate(self) -> "ClothOptions":
+        def num(name, lo=None, hi=None, integer=False, strict_lo=False):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise OptionsError(f"options.{name}: must be a number, got {v!r}")
+            if integer and int(v) != v:
+                raise OptionsError(f"options.{name}: must be an integer, got {v}")
+            if not np.isfinite(v):
+                raise OptionsError(f"options.{name}: must be finite, got {v}")
+            if lo is not None and (v < lo or (strict_lo and v == lo)):
+                raise OptionsError(f"options.{name}: must be {'>' if strict_lo else '>='} {lo}, got {v}")
+            if hi is not None and v > hi:
+                raise OptionsError(f"options.{name}: must be <= {hi}, got {v}")
+
+        num("fps", 0, strict_lo=True)
+        num("substeps", 1, 1000, integer=True)
+        num("max_substeps", 1, 1000, integer=True)
+        num("iterations", 1, 100, integer=True)
+        num("relaxation", 0, 2, strict_lo=True)
+        num("body_thickness", 0)
+        num("max_pushout", 0, strict_lo=True)
+        num("friction_scale", 0)
+        num("max_velocity", 0, strict_lo=True)
+        num("cloth_thickness", 0)
+        num("layer_weight", 0, 1)
+        num("follow_body", 0, 1)
+        num("follow_radius", 0, strict_lo=True)
+        num("collision_band", 0)
+        num("k_candidates", 1, 32, integer=True)
+        num("sample_spacing", 0, strict_lo=True)
+        if self.damping is not None:
+            num("damping", 0)
+        if self.method not in ("jacobi", "gauss_seidel"):
+            raise OptionsError(f"options.method: must be 'jacobi' or 'gauss_seidel', got {self.method!r}")
+        if self.self_collision not in ("auto", "pieces", "all", "off"):
+            raise OptionsError("options.self_collision: must be 'auto', 'pieces', 'all' or 'off', "
+                               f"got {self.self_collision!r}")
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise OptionsError(f"options.gravity: must be 3 finite numbers, got {self.gravity!r}")
+        if self.resize is not None and not (isinstance(self.resize, str) and self.resize == "auto"):
+            r = np.asarray(self.resize, dtype=float) if not isinstance(self.resize, str) else None
+            if r is None or r.shape not in ((), (3,)) or not np.all(np.isfinite(r)) or np.any(r <= 0):
+                raise OptionsError("options.resize: must be None, 'auto', a factor > 0 or 3 "
+                                   f"factors > 0, got {self.resize!r}")
+        if not isinstance(self.piece_materials, dict):
+            raise OptionsError("options.piece_materials: must be a dict {piece: material}")
+        return self
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in list(d.items()):
+            if isinstance(v, Material):
+                d[k] = v.to_dict()
+            elif isinstance(v, np.ndarray):
+                d[k] = v.tolist()
+        d["piece_materials"] = {str(k): (v.to_dict() if isinstance(v, Material) else v)
+                                for k, v in self.piece_materials.items()}
+        d["gravity"] = list(map(float, self.gravity))
+        if isinstance(self.resize, (tuple, list, np.ndarray)):
+            d["resize"] = [float(r) for r in self.resize]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ClothOptions":
+        known = {f.name for f in fields(cls)}
+        bad = set(d) - known
+        if bad:
+            raise OptionsError(f"options: unknown field(s) {sorted(bad)}")
+        return cls(**d).validate()
+
+
+# ----------------------------------------------------------------------------- result
+STAT_NAMES = ("max_speed", "penetrations", "mean_abs_strain", "max_strain", "substeps",
+              "cloth_contacts", "collider_is_character", "seconds")
+
+
+@dataclass
+class ClothResult:
+    """Output of :func:`simulate`.
+
+    vertices (N,3) float64 final positions (same count and order as the input);
+    faces (F,3) int64 (the input faces, unchanged); frames (T,N,3) float32 or None;
+    stats: per-frame arrays (T,) named in STAT_NAMES (penetrations = cloth vertices
+    inside the collider at the end of the frame; strain = |edge| / rest - 1);
+    timings: seconds per phase; info: counts and hashes (JSON-able).
+    """
+    vertices: np.ndarray
+    faces: np.ndarray
+    frames: np.ndarray | None
+    stats: dict
+    timings: dict
+    info: dict
+
+    def save(self, path) -> None:
+        """One .npz with the arrays and a JSON header (``header_json``)."""
+        arrays = {"vertices": self.vertices, "faces": self.faces}
+        if self.frames is not None:
+            arrays["frames"] = self.frames
+        for k, v in self.stats.items():
+            arrays[f"stat_{k}"] = np.asarray(v)
+        header = dict(kind="ClothResult", schema_version=SCHEMA_VERSION,
+                      sdk_version=_sdk_version(), timings=self.timings, info=self.info)
+        np.savez_compressed(path, header_json=np.array(json.dumps(header)), **arrays)
+
+    @classmethod
+    def load(cls, path) -> "ClothResult":
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header_json"]))
+            if header.get("kind") != "ClothResult":
+                raise OptionsError(f"{path}: not a ClothResult file")
+            if header.get("schema_version") != SCHEMA_VERSION:
+                raise OptionsError(f"{path}: ClothResult schema_version "
+                                   f"{header.get('schema_version')} != {SCHEMA_VERSION}")
+            stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
+            return cls(z["vertices"], z["faces"], z["frames"] if "frames" in z else None,
+                       stats, header["timings"], header["info"])
+
+    def with_positions(self, mesh):
+        """A copy of ``mesh`` (a dataclass such as sdk.mesh.Mesh, or a trimesh.Trimesh) whose
+        vertex positions are the result; faces, UVs, groups and materials untouched."""
+        if len(mesh.vertices) != len(self.vertices):
+            raise InvalidMeshError(f"mesh has {len(mesh.vertices)} vertices, result has "
+                                   f"{len(self.vertices)}")
+        import dataclasses
+        if dataclasses.is_dataclass(mesh):
+            return dataclasses.replace(mesh, vertices=self.vertices.copy())
+        out = mesh.copy()
+        out.vertices = self.vertices.copy()
+        return out
+
+
+def _sdk_version() -> str:
+    try:
+        from ... import __version__
+        return __version__
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        if a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- setup
+@dataclass
+class _Garment:
+    faces: np.ndarray          # non-degenerate faces used by the physics
+    face_piece: np.ndarray
+    face_layer: np.ndarray
+    vertex_piece: np.ndarray
+    vertex_layer: np.ndarray
+    rest: np.ndarray
+    w: np.ndarray
+    damping: np.ndarray
+    mu_s: np.ndarray
+    mu_k: np.ndarray
+    stretch: StretchSet
+    bend: BendSet
+    n_pieces: int
+    n_layers: int
+
+
+def _resize_factor(resize, body: BodySequence) -> np.ndarray:
+    if resize is None:
+        return np.ones(3)
+    if isinstance(resize, str):
+        return np.asarray(body.scale, dtype=float)
+    return np.broadcast_to(np.asarray(resize, dtype=float), (3,)).copy()
+
+
+def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, piece_names,
+                   resize) -> _Garment:
+    N = len(x0)
+    good = nondegenerate_faces(faces)
+    f = faces[good]
+    if len(f) == 0:
+        raise InvalidMeshError("garment has only degenerate faces")
+    if face_piece is None:
+        fp = face_pieces(f, N)
+    else:
+        fp_in = np.asarray(face_piece)
+        if fp_in.shape != (len(faces),):
+            raise OptionsError(f"face_piece: expected ({len(faces)},) ints, got {fp_in.shape}")
+        _, fp = np.unique(fp_in[good], return_inverse=True)
+        piece_keys = np.unique(fp_in[good])
+    fl = np.zeros(len(f), np.int64) if face_layer is None else np.asarray(face_layer)[good]
+    if face_layer is not None and np.asarray(face_layer).shape != (len(faces),):
+        raise OptionsError(f"face_layer: expected ({len(faces)},) ints, got "
+                           f"{np.asarray(face_layer).shape}")
+    fl = fl.astype(np.int64)
+    n_pieces = int(fp.max()) + 1
+    # materials per piece
+    base = resolve_material(opts.material, "options.material")
+    mats = [base] * n_pieces
+    for key, spec in opts.piece_materials.items():
+        idx = None
+        if piece_names is not None and isinstance(key, str) and key in piece_names:
+            idx = piece_names.index(key)
+        else:
+            try:
+                idx = int(key)
+            except (TypeError, ValueError):
+                raise OptionsError(f"options.piece_materials: unknown piece {key!r}"
+                                   + (f"; pieces: {piece_names}" if piece_names else "")) from None
+        if face_piece is not None:       # keys refer to the caller's piece ids
+            hits = np.nonzero(piece_keys == idx)[0]
+            if len(hits) == 0:
+                raise OptionsError(f"options.piece_materials: piece {key!r} has no faces")
+            idx = int(hits[0])
+        if not 0 <= idx < n_pieces:
+            raise OptionsError(f"options.piece_materials: piece {key!r} out of range "
+                               f"[0, {n_pieces})")
+        mats[idx] = resolve_material(spec, f"options.piece_materials.{key}")
+    table = {k: np.array([getattr(m, k) for m in mats]) for k in
+             ("stretch_compliance", "compression_compliance", "bend_compliance", "density",
+              "friction_static", "friction_dynamic", "damping")}
+    per_face = {k: v[fp] for k, v in table.items()}
+
+    rest = rest - rest.mean(axis=0)
+    rest = rest * resize
+    area = face_areas(rest, f)
+    if not np.any(area > 0):
+        raise InvalidMeshError("garment rest shape has zero area")
+    mass = lumped_masses(rest, f, per_face["density"])
+    used = mass > 0
+    w = np.where(used, 1.0 / np.maximum(mass, _EPS), 0.0)
+
+    # per-vertex averages of face parameters
+    cnt = np.bincount(f.reshape(-1), minlength=N).astype(float)
+
+    def vavg(a):
+        return np.bincount(f.reshape(-1), weights=np.repeat(a, 3), minlength=N) / np.maximum(cnt, 1)
+
+    damping = vavg(per_face["damping"]) if opts.damping is None else np.full(N, float(opts.damping))
+    mu_s = vavg(per_face["friction_static"]) * opts.friction_scale
+    mu_k = vavg(per_face["friction_dynamic"]) * opts.friction_scale
+
+    # stretch: per-edge compliance from the membrane compliance and the edge's area share
+    edges, he_edge = unique_edges(f)
+    L = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    edge_area = np.bincount(he_edge, weights=np.repeat(area / 3.0, 3), minlength=len(edges))
+    edge_face = np.zeros(len(edges), np.int64)
+    edge_face[he_edge] = np.repeat(np.arange(len(f)), 3)
+    geo = L ** 2 / np.maximum(edge_area, _EPS)
+    keep = L > 1e-9
+    stretch = StretchSet(edges[keep], L[keep],
+                         per_face["stretch_compliance"][edge_face][keep] * geo[keep],
+                         per_face["compression_compliance"][edge_face][keep] * geo[keep],
+                         N, opts.method, opts.relaxation)
+
+    st, fpair = bending_stencils(f)
+    from .constraints import dihedral_and_gradients
+    th0, _, ok = dihedral_and_gradients(rest[st])
+    st, fpair, th0 = st[ok], fpair[ok], th0[ok]
+    le = np.linalg.norm(rest[st[:, 1]] - rest[st[:, 0]], axis=1)
+    a2 = area[fpair[:, 0]] + area[fpair[:, 1]]
+    # discrete-shell hinge weight: k_hinge = k_bend * 3 |e|^2 / (A1 + A2)
+    alpha_b = per_face["bend_compliance"][fpair[:, 0]] * a2 / np.maximum(3 * le ** 2, _EPS)
+    # bending is soft: Jacobi converges fine for it and has no per-colour overhead
+    bend = BendSet(st, th0, alpha_b, N, "jacobi", opts.relaxation)
+
+    return _Garment(f, fp.astype(np.int64), fl, vertex_from_faces(fp, f, N),
+                    vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend,
+                    n_pieces, int(len(np.unique(fl))))
+
+
+def _pin_targets(pins: Pins | None, x0, n_frames):
+    if pins is None:
+        return None, None
+    idx = np.asarray(pins.indices, dtype=np.int64).reshape(-1)
+    if len(idx) and (idx.min() < 0 or idx.max() >= len(x0)):
+        raise OptionsError(f"pins.indices: out of range [0, {len(x0)})")
+    if pins.targets is None:
+        tg = np.repeat(x0[idx][None], n_frames, axis=0)
+    else:
+        t = np.asarray(pins.targets, dtype=np.float64)
+        if t.shape == (len(idx), 3):
+            tg = np.repeat(t[None], n_frames, axis=0)
+        elif t.shape == (n_frames, len(idx), 3):
+            tg = t
+        else:
+            raise OptionsError(f"pins.targets: expected ({len(idx)},3) or ({n_frames},{len(idx)},3), "
+                               f"got {t.shape}")
+        if not np.all(np.isfinite(tg)):
+            raise OptionsError("pins.targets holds non-finite values")
+    if not pins.compliance >= 0:
+        raise OptionsError(f"pins.compliance: must be >= 0, got {pins.compliance}")
+    return idx, tg
+
+
+# ----------------------------------------------------------------------------- simulate
+def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
+             options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
+             piece_names=None, pins: Pins | None = None) -> ClothResult:
+    """Fit a garment to a body sequence with XPBD.  Pure function: inputs are not modified.
+
+    garment_verts (N,3) m: the garment placed on the body of frame 0.
+    faces (F,3) int: any triangle mesh (non-manifold edges, several components and
+      duplicate faces are fine; index-degenerate faces are ignored by the physics).
+    rest_verts (N,3) m: the rest shape (lengths, angles, masses); often = garment_verts.
+    body_sequence: the collider per frame (see sdk.solve.transition).
+    face_piece (F,) ints: garment pieces (default: connected components); piece_names
+      lets ``options.piece_materials`` use names.  face_layer (F,) ints: 0 = innermost.
+    pins: optional :class:`Pins`.
+    Returns a :class:`ClothResult`; output vertex count/order equal the input's.
+    """
+    t_start = time.perf_counter()
+    opts = (options or ClothOptions()).validate()
+    x0 = validate_vertices(garment_verts, "garment_verts")
+    rest_in = validate_vertices(rest_verts, "rest_verts")
+    if rest_in.shape != x0.shape:
+        raise InvalidMeshError(f"rest_verts {rest_in.shape} and garment_verts {x0.shape} differ")
+    faces_in = validate_faces(faces, len(x0), "garment")
+    if not isinstance(body_sequence, BodySequence):
+        raise OptionsError("body_sequence: expected a sdk.solve.transition.BodySequence")
+    T = body_sequence.n_frames
+    resize = _resize_factor(opts.resize, body_sequence)
+    G = _setup_garment(x0, faces_in, rest_in, opts, face_piece, face_layer, piece_names, resize)
+    N = len(x0)
+
+    pin_idx, pin_tg = _pin_targets(pins, x0, T)
+    w = G.w.copy()
+    hard = pin_idx is not None and pins.compliance == 0
+    if hard:
+        w[pin_idx] = 0.0
+    G.stretch.prepare(w)
+    G.bend.prepare(w)
+    free = w > 0
+
+    # colliders
+    proxy_topo = SurfaceTopology(body_sequence.faces, body_sequence.vertices[0],
+                                 opts.sample_spacing, "body")
+    char_topo = None
+    if body_sequence.character_frames > 0:
+        char_topo = SurfaceTopology(body_sequence.character_faces,
+                                    body_sequence.character_vertices, opts.sample_spacing,
+                                    "character")
+
+    sc = opts.self_collision
+    use_cc = sc == "all" or (sc in ("auto", "pieces") and (G.n_pieces > 1 or G.n_layers > 1))
+
+    dt = 1.0 / opts.fps
+    g = np.asarray(opts.gravity, dtype=np.float64)
+    x = x0.copy()
+    v = np.zeros_like(x)
+    gap = np.full(N, np.inf)      # signed body distance after the last contact step
+    stats = {k: np.zeros(T) for k in STAT_NAMES}
+    frames = np.zeros((T, N, 3), np.float32) if opts.keep_frames else None
+    tm = dict(setup=time.perf_counter() - t_start, frame_queries=0.0, constraints=0.0,
+              body_contact=0.0, cloth_contact=0.0, integrate=0.0)
+    n_proj = 0                                   # constraint projections performed
+    n_requery = 0                                # per-substep candidate refreshes
+
+    def collider(k):
+        if body_sequence.uses_character(k):
+            return char_topo, body_sequence.character_vertices, True
+        return proxy_topo, body_sequence.vertices[k], False
+
+    prev_topo, prev_B, _ = collider(0)
+    start_surf = SurfaceFrame(prev_topo, prev_B)
+    attach = None
+
+    last_tgt = None
+    for k in range(T):
+        tf = t_frame = time.perf_counter()
+        topo, B1, is_char = collider(k)
+        if topo is not prev_topo:
+            start_surf = SurfaceFrame(topo, B1)
+            B0 = B1
+        else:
+            B0 = prev_B
+        moving = B0 is not B1 and not np.array_equal(B0, B1)
+        end_surf = SurfaceFrame(topo, B1) if moving else start_surf
+        body_disp = float(np.max(np.linalg.norm(B1 - B0, axis=1))) if moving else 0.0
+        nsub = int(np.clip(np.ceil(body_disp / max(0.5 * opts.body_thickness, 1e-6)),
+                           opts.substeps, opts.max_substeps))
+        h = dt / nsub
+        h2 = h * h
+
+        # frame-start query: candidates, exact projection, activity band, follow binding
+        speed = np.linalg.norm(v, axis=1)
+        band = opts.collision_band + body_disp + float(speed.max(initial=0.0)) * dt
+        pr0 = _query(start_surf, x, opts, max(band, _FAR))
+        act = np.nonzero(pr0.dist < band)[0]
+        cand_a = pr0.cand_sub[act]
+        x_q = x[act].copy()          # where the active vertices' candidates were found
+        t_q = np.zeros(len(act))
+        gap = pr0.dist.copy()
+        if attach is None and pins is not None and pins.attach_to_body:
+            attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x0[pin_idx] - pr0.closest[pin_idx],
+                      topo, ~np.isfinite(pr0.dist[pin_idx]))
+        if moving and opts.follow_body > 0:
+            wf = opts.follow_body * np.clip(1 - np.maximum(pr0.dist, 0) / opts.follow_radius, 0, 1)
+            fol = np.nonzero(wf > 0)[0]
+            fol_fv = topo.faces[pr0.face[fol]]
+            fol_b = pr0.bary[fol] * wf[fol, None]
+        else:
+            fol = None
+        if use_cc:
+            pairs = find_pairs(x, G.faces, G.rest, G.face_piece, G.face_layer, G.vertex_piece,
+                               G.vertex_layer, np.where((pr0.dist < band)[:, None], pr0.normal, 0.0),
+                               opts.cloth_thickness, 2 * opts.cloth_thickness + float(speed.max(initial=0.0)) * dt,
+                               sc == "all", opts.layer_weight)
+        n0 = start_surf.normals
+        n1 = end_surf.normals
+        tm["frame_queries"] += time.perf_counter() - tf
+        decay = np.exp(-G.damping * h)[:, None]
+        max_step2 = (opts.max_velocity * h) ** 2
+        n_cc = 0
+        Bprev = B0
+        for s in range(1, nsub + 1):
+            t1 = s / nsub
+            ti = time.perf_counter()
+            Bs = B0 + (B1 - B0) * t1 if moving else B0
+            v[free] += g * h
+            v *= decay
+            sp2 = np.einsum("ij,ij->i", v, v)
+            fast = sp2 > opts.max_velocity ** 2
+            if np.any(fast):
+                v[fast] *= (opts.max_velocity / np.sqrt(sp2[fast]))[:, None]
+            x_old = x
+            xp = x + v * h
+            if fol is not None:
+                dB = Bs - Bprev
+                shift = np.einsum("mk,mkj->mj", fol_b, dB[fol_fv])
+                xp[fol] += shift
+                x_old = x.copy()
+                x_old[fol] += shift          # moving frame: carried motion is not velocity
+            if pin_idx is not None:
+                tgt = _pin_target_at(pin_tg, k, t1, attach, Bs, topo, last_tgt)
+                last_tgt = tgt
+                if hard:
+                    xp[pin_idx] = tgt
+            tm["integrate"] += time.perf_counter() - ti
+
+            tc = time.perf_counter()
+            G.stretch.begin_substep()
+            G.bend.begin_substep()
+            for _ in range(opts.iterations):
+                G.stretch.project(xp, h2)
+                G.bend.project(xp, h2)
+                if pin_idx is not None and not hard:
+                    a = pins.compliance / h2
+                    wp = w[pin_idx]
+                    xp[pin_idx] += (tgt - xp[pin_idx]) * (wp / (wp + a + _EPS))[:, None]
+            n_proj += opts.iterations * (len(G.stretch.edges) + len(G.bend.stencils))
+            # substep-limited motion: no vertex moves more than max_velocity * h (this also
+            # bounds constraint snaps, so nothing can jump through a limb)
+            dx = xp - x_old
+            d2 = np.einsum("ij,ij->i", dx, dx)
+            far_move = d2 > max_step2
+            if np.any(far_move):
+                xp[far_move] = x_old[far_move] + dx[far_move] * (
+                    np.sqrt(max_step2 / d2[far_move]))[:, None]
+            tm["constraints"] += time.perf_counter() - tc
+
+            tb = time.perf_counter()
+            if len(act):
+                ns = n0 + (n1 - n0) * t1 if moving else n0
+                # refresh candidates of vertices that moved (relative to the body) more
+                # than half a sample spacing since their last search: sliding cloth
+                # must not be tested against faces it has left behind
+                drift = np.linalg.norm(xp[act] - x_q, axis=1) + body_disp * (t1 - t_q)
+                stale = np.nonzero(drift > 0.5 * opts.sample_spacing)[0]
+                if len(stale):
+                    surf = start_surf if t1 < 0.5 else end_surf
+                    c_new, d_new = surf.candidates(xp[act[stale]], opts.k_candidates,
+                                                   2 * opts.k_candidates, _FAR)
+                    pq = project(xp[act[stale]], c_new, topo, surf.vertices, surf.normals,
+                                 surf.vertices_T)
+                    cand_a[stale] = pq.nearest_candidates(c_new, cand_a.shape[1])
+                    x_q[stale] = xp[act[stale]]
+                    t_q[stale] = t1
+                    n_requery += len(stale)
+                pr = project(xp[act], cand_a, topo, Bs, ns, np.ascontiguousarray(Bs.T))
+                pen = opts.body_thickness - pr.dist
+                hit = (pen > 0) & free[act]
+                if np.any(hit):
+                    ia = act[hit]
+                    g0 = gap[ia]
+                    push = np.where(g0 < 0, np.minimum(pen[hit], opts.max_pushout), pen[hit])
+                    nrm = pr.normal[hit]
+                    xp[ia] += nrm * push[:, None]
+                    # friction: tangential motion relative to the body point, this substep
+                    if moving:
+                        fv = topo.faces[pr.face[hit]]
+                        dBc = np.einsum("mk,mkj->mj", pr.bary[hit], (Bs - Bprev)[fv])
+                    else:
+                        dBc = 0.0
+                    rel = xp[ia] - x[ia] - dBc
+                    tan = rel - nrm * np.einsum("ij,ij->i", rel, nrm)[:, None]
+                    tl = np.linalg.norm(tan, axis=1)
+                    stick = tl < G.mu_s[ia] * push
+                    scale = np.where(stick, 1.0,
+                                     np.minimum(G.mu_k[ia] * push / np.maximum(tl, _EPS), 1.0))
+                    xp[ia] -= tan * scale[:, None]
+                    # the part of the push that undoes a violation already present at the
+                    # start of the substep moves the cloth without giving it speed
+                    # (otherwise resolving an overlap launches the cloth off the body)
+                    pre = np.clip(opts.body_thickness - g0, 0.0, push)
+                    if x_old is x:
+                        x_old = x.copy()
+                    x_old[ia] += nrm * pre[:, None]
+                    gap[act] = pr.dist
+                    gap[ia] = pr.dist[hit] + push
+                else:
+                    gap[act] = pr.dist
+            tm["body_contact"] += time.perf_counter() - tb
+
+            if use_cc:
+                tcc = time.perf_counter()
+                n_cc = max(n_cc, project_pairs(xp, G.faces, w, pairs, opts.cloth_thickness,
+                                               opts.max_pushout))
+                tm["cloth_contact"] += time.perf_counter() - tcc
+
+            ti = time.perf_counter()
+            v = (xp - x_old) / h
+            # clamp again: collision push-outs and constraint snaps must not become speed
+            sp2 = np.einsum("ij,ij->i", v, v)
+            fast = sp2 > opts.max_velocity ** 2
+            if np.any(fast):
+                v[fast] *= (opts.max_velocity / np.sqrt(sp2[fast]))[:, None]
+            x = xp
+            Bprev = Bs
+            tm["integrate"] += time.perf_counter() - ti
+
+        if not np.all(np.isfinite(x)):
+            raise SimulationError(f"cloth solver diverged at frame {k} (non-finite positions)")
+        tf = time.perf_counter()
+        # end-of-frame check against the end body (also the next frame's start surface)
+        pre = _query(end_surf, x, opts, _FAR)
+        tm["frame_queries"] += time.perf_counter() - tf
+        strain = G.stretch.strain(x)
+        stats["max_speed"][k] = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v), initial=0.0)))
+        stats["penetrations"][k] = int(np.sum(pre.dist < 0))
+        stats["mean_abs_strain"][k] = float(np.mean(np.abs(strain))) if len(strain) else 0.0
+        stats["max_strain"][k] = float(np.max(strain, initial=0.0))
+        stats["substeps"][k] = nsub
+        stats["cloth_contacts"][k] = n_cc
+        stats["collider_is_character"][k] = float(is_char)
+        stats["seconds"][k] = time.perf_counter() - t_frame
+        if frames is not None:
+            frames[k] = x
+        prev_topo, prev_B, start_surf = topo, B1, end_surf
+
+    total = time.perf_counter() - t_start
+    tm["total"] = total
+    info = dict(n_vertices=N, n_faces=int(len(faces_in)), n_edges=int(len(G.stretch.edges)),
+                n_hinges=int(len(G.bend.stencils)), n_pieces=G.n_pieces, n_layers=G.n_layers,
+                n_frames=T, cloth_contact=bool(use_cc), resize=resize.tolist(),
+                projections=int(n_proj), candidate_refreshes=int(n_requery),
+                projections_per_s=float(n_proj / max(tm["constraints"], 1e-9)),
+                body_duplicate_faces_removed=int(proxy_topo.n_duplicates_removed),
+                options=opts.to_dict(),
+                inputs=dict(garment=_digest(x0, faces_in), rest=_digest(rest_in),
+                            body=body_sequence.digest(),
+                            options=hashlib.sha256(json.dumps(opts.to_dict(), sort_keys=True,
+                                                              default=str).encode()).hexdigest()[:16]))
+    return ClothResult(x, faces_in.copy(), frames, stats, tm, info)
+
+
+_FAR = 0.1        # m: points farther than this from every body sample count as far outside
+_K_SUB = 3        # candidate faces per vertex kept for the per-substep tests
+
+
+def _query(surf: SurfaceFrame, x, opts, max_distance):
+    """Closest body points of all cloth vertices (far ones get dist = inf), plus the
+    per-substep candidate subset ``cand_sub`` (N,_K_SUB)."""
+    cand, dnear = surf.candidates(x, opts.k_candidates, 2 * opts.k_candidates, max_distance)
+    near = np.nonzero(np.isfinite(dnear))[0]
+    pr = project(x[near], cand[near], surf.topo, surf.vertices, surf.normals, surf.vertices_T)
+    full = full_projection(len(x), near, pr)
+    sub = np.zeros((len(x), min(_K_SUB, cand.shape[1])), np.int64)
+    sub[near] = pr.nearest_candidates(cand[near], _K_SUB)
+    full.cand_sub = sub
+    return full
+
+
+def _pin_target_at(pin_tg, k, t, attach, Bs, topo, last):
+    a = pin_tg[max(k - 1, 0)]
+    fixed = a + (pin_tg[k] - a) * t
+    if attach is not None:
+        face, bary, off, atopo, far = attach
+        if atopo is not topo:            # collider switched to the character mesh: hold
+            return last
+        ride = np.einsum("mk,mkj->mj", bary, Bs[atopo.faces[face]]) + off
+        return np.where(far[:, None], fixed, ride)    # pins far from the body stay put
+    return fixed

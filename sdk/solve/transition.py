@@ -1,0 +1,192 @@
+"""Body transition for the cloth stage: the proxy fitted inside the garment morphs into the
+proxy+D fitted to the character, then holds still while the garment settles; optionally the
+last frames collide with the real character mesh instead of its proxy.
+
+``make_transition`` samples the body model along a smoothstep schedule alpha(k):
+betas, displacement d, scale s and root translation go linearly in alpha; every joint's
+local rotation goes by quaternion slerp (shortest arc).  The result, :class:`BodySequence`,
+holds surface vertices per frame and is what :func:`sdk.solve.cloth.simulate` consumes.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import OptionsError, InvalidMeshError
+
+
+def smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def slerp_axis_angle(pose0: np.ndarray, pose1: np.ndarray, t: float) -> np.ndarray:
+    """Per-joint slerp of local rotations given as axis-angle (J,3) -> (J,3)."""
+    r0 = Rotation.from_rotvec(pose0)
+    rel = (r0.inv() * Rotation.from_rotvec(pose1)).as_rotvec()
+    return (r0 * Rotation.from_rotvec(t * rel)).as_rotvec()
+
+
+@dataclass
+class BodySequence:
+    """A collider sequence for the cloth solver.
+
+    vertices (T,V,3) m: the proxy surface at every frame (same faces throughout).
+    faces (F,3) int64.
+    scale (3,): the final fitted xyz scale s (used by ``resize="auto"``).
+    alpha (T,): transition parameter per frame (1 on the static frames).
+    character_vertices (Vc,3) / character_faces (Fc,3): the real character mesh, or None.
+    character_frames: how many of the last frames collide with the character mesh instead
+    of the proxy (0 when there is no character mesh).
+    """
+    vertices: np.ndarray
+    faces: np.ndarray
+    scale: np.ndarray = field(default_factory=lambda: np.ones(3))
+    alpha: np.ndarray | None = None
+    character_vertices: np.ndarray | None = None
+    character_faces: np.ndarray | None = None
+    character_frames: int = 0
+
+    def __post_init__(self):
+        v = np.asarray(self.vertices, dtype=np.float64)
+        if v.ndim == 2:
+            v = v[None]
+        if v.ndim != 3 or v.shape[-1] != 3 or v.shape[0] < 1:
+            raise InvalidMeshError(f"BodySequence.vertices must be (T,V,3), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise InvalidMeshError("BodySequence.vertices holds non-finite coordinates")
+        self.vertices = v
+        self.faces = np.asarray(self.faces, dtype=np.int64)
+        self.scale = np.broadcast_to(np.asarray(self.scale, dtype=np.float64), (3,)).copy()
+        if self.alpha is None:
+            self.alpha = np.linspace(0.0, 1.0, len(v)) if len(v) > 1 else np.ones(1)
+        self.alpha = np.asarray(self.alpha, dtype=np.float64)
+        if (self.character_vertices is None) != (self.character_faces is None):
+            raise OptionsError("BodySequence: give both character_vertices and character_faces")
+        if self.character_vertices is None:
+            self.character_frames = 0
+        else:
+            self.character_vertices = np.asarray(self.character_vertices, dtype=np.float64)
+            self.character_faces = np.asarray(self.character_faces, dtype=np.int64)
+            if not 0 <= int(self.character_frames) <= len(v):
+                raise OptionsError(f"BodySequence.character_frames must be in [0, {len(v)}], "
+                                   f"got {self.character_frames}")
+            self.character_frames = int(self.character_frames)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.vertices)
+
+    def uses_character(self, k: int) -> bool:
+        return self.character_frames > 0 and k >= self.n_frames - self.character_frames
+
+    @classmethod
+    def static(cls, vertices, faces, n_frames: int = 1) -> "BodySequence":
+        v = np.asarray(vertices, dtype=np.float64)
+        return cls(np.repeat(v[None], n_frames, axis=0), faces)
+
+    def digest(self) -> str:
+        h = hashlib.sha256()
+        for a in (self.vertices, self.faces, self.scale, self.character_vertices,
+                  self.character_faces):
+            if a is not None:
+                h.update(np.ascontiguousarray(a).tobytes())
+        h.update(str(self.character_frames).encode())
+        return h.hexdigest()[:16]
+
+    def save(self, path) -> None:
+        arrays = dict(vertices=self.vertices.astype(np.float32), faces=self.faces,
+                      scale=self.scale, alpha=self.alpha)
+        if self.character_vertices is not None:
+            arrays.update(character_vertices=self.character_vertices,
+                          character_faces=self.character_faces)
+        header = dict(kind="BodySequence", schema_version=1,
+                      character_frames=self.character_frames, digest=self.digest())
+        np.savez_compressed(path, header_json=np.array(json.dumps(header)), **arrays)
+
+    @classmethod
+    def load(cls, path) -> "BodySequence":
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header_json"]))
+            if header.get("kind") != "BodySequence":
+                raise OptionsError(f"{path}: not a BodySequence file")
+            return cls(z["vertices"].astype(np.float64), z["faces"], z["scale"], z["alpha"],
+                       z["character_vertices"] if "character_vertices" in z else None,
+                       z["character_faces"] if "character_faces" in z else None,
+                       header["character_frames"])
+
+
+def _get(obj, name, default=None):
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _params(obj, which: str, n_joints: int, n_betas: int, n_verts: int):
+    pose = _get(obj, "pose")
+    if pose is None:
+        raise OptionsError(f"{which}.pose is required (J,3 axis-angle)")
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 3)
+    if len(pose) != n_joints:
+        raise OptionsError(f"{which}.pose: expected {n_joints} joints, got {len(pose)}")
+    betas = _get(obj, "betas")
+    betas = np.zeros(n_betas) if betas is None else np.asarray(betas, dtype=np.float64).reshape(-1)
+    if len(betas) != n_betas:
+        raise OptionsError(f"{which}.betas: expected {n_betas} values, got {len(betas)}")
+    transl = _get(obj, "transl")
+    transl = np.zeros(3) if transl is None else np.asarray(transl, dtype=np.float64).reshape(3)
+    d = _get(obj, "displacement")
+    d = np.zeros((n_verts, 3)) if d is None else np.asarray(d, dtype=np.float64)
+    if d.shape != (n_verts, 3):
+        raise OptionsError(f"{which}.displacement: expected ({n_verts}, 3), got {d.shape}")
+    s = _get(obj, "scale")
+    s = np.ones(3) if s is None else np.broadcast_to(np.asarray(s, dtype=np.float64), (3,))
+    for nm, a in (("pose", pose), ("betas", betas), ("transl", transl), ("displacement", d),
+                  ("scale", s)):
+        if not np.all(np.isfinite(a)):
+            raise OptionsError(f"{which}.{nm} holds non-finite values")
+    return pose, betas, transl, d, np.array(s)
+
+
+def make_transition(body, start, end, n_transition: int = 30, n_static: int = 10,
+                    character_vertices=None, character_faces=None,
+                    character_frames: int | None = None) -> BodySequence:
+    """Sample the body model from ``start`` to ``end``.
+
+    body: anything with ``forward(pose, betas, transl, displacement, scale)`` returning an
+      object with ``.vertices`` (V,3), plus ``faces``, ``J``/``B`` or ``v_template``
+      (sdk.body contract).
+    start: the proxy fitted inside the garment, with ``pose`` (J,3), ``betas`` (B,),
+      optional ``transl``; its displacement and scale are ignored (d = 0, s = 1 by design).
+    end: the proxy+D fitted to the character: ``pose``, ``betas``, ``transl``,
+      ``displacement`` (V,3), ``scale`` (3,).  Attributes or dict keys.
+    n_transition frames go from alpha = 0 (frame 0, exactly ``start``) to alpha = 1 along a
+    smoothstep; n_static frames repeat the end body.  With a character mesh the last
+    ``character_frames`` frames (default: all static frames) collide with it instead.
+    """
+    if int(n_transition) < 2:
+        raise OptionsError(f"n_transition must be >= 2, got {n_transition}")
+    if int(n_static) < 0:
+        raise OptionsError(f"n_static must be >= 0, got {n_static}")
+    faces = np.asarray(body.faces, dtype=np.int64)
+    V = int(getattr(body, "V", None) or len(body.v_template))
+    J = int(getattr(body, "J", 24))
+    B = int(getattr(body, "B", None) or np.asarray(body.shapedirs).shape[-1])
+    p0, b0, t0, _, _ = _params(start, "start", J, B, V)
+    p1, b1, t1, d1, s1 = _params(end, "end", J, B, V)
+    alpha = smoothstep(np.arange(n_transition) / (n_transition - 1))
+    alpha = np.concatenate([alpha, np.ones(int(n_static))])
+    verts = np.empty((len(alpha), V, 3))
+    for k, a in enumerate(alpha[:n_transition]):          # one body evaluation per frame
+        out = body.forward(slerp_axis_angle(p0, p1, a), (1 - a) * b0 + a * b1,
+                           (1 - a) * t0 + a * t1, a * d1, (1 - a) * np.ones(3) + a * s1)
+        verts[k] = np.asarray(out.vertices, dtype=np.float64)
+    verts[n_transition:] = verts[n_transition - 1]
+    if character_vertices is not None and character_frames is None:
+        character_frames = int(n_static)
+    return BodySequence(verts, faces, s1, alpha, character_vertices, character_faces,
+                        character_frames or 0)
