@@ -39,6 +39,15 @@ class ViewSamples:
         """(M,C) features of the sampled pixels from (n,H,W,C) (or (n,H,W) -> (M,))."""
         return pixel_features[self.view, self.row, self.col]
 
+    def weighted_mean(self, feats: np.ndarray, n_vertices: int):
+        """Per-vertex weighted mean of per-sample features (M,C): ((V,C), weight sum (V,))."""
+        w = sp.csr_matrix((self.weight, (self.vertex, np.arange(len(self.vertex)))),
+                          shape=(n_vertices, len(self.vertex)))
+        wsum = np.asarray(w.sum(1)).ravel()
+        acc = np.asarray(w @ feats)
+        acc[wsum > 0] /= wsum[wsum > 0, None]
+        return acc, wsum
+
 
 @dataclass
 class VertexFeatures:
@@ -140,12 +149,8 @@ def unproject_features(pixel_features: np.ndarray, samples: ViewSamples, vertice
     if pf.ndim == 3:
         pf = pf[..., None]
     nv = len(vertices)
-    feats = samples.gather(pf).astype(np.float64)
-    wsum = np.bincount(samples.vertex, weights=samples.weight, minlength=nv)
-    acc = np.zeros((nv, pf.shape[-1]))
-    np.add.at(acc, samples.vertex, feats * samples.weight[:, None])
+    acc, wsum = samples.weighted_mean(samples.gather(pf).astype(np.float64), nv)
     seen = wsum > 0
-    acc[seen] /= wsum[seen, None]
     if diffuse:
         acc = diffuse_features(acc, seen, vertices, faces)
     n_views = np.bincount(samples.vertex, minlength=nv)

@@ -519,9 +519,11 @@ def sample_betas(rng, B: int) -> np.ndarray:
     return np.clip(rng.normal(0.0, scale, B) * np.r_[1.0, np.full(B - 1, 0.8)], -4.5, 4.5)
 
 
-def make_body(body, seed: int, family: str | None = None, pose_family: str | None = None) -> SynthBody:
+def make_body(body, seed: int, family: str | None = None, pose_family: str | None = None,
+              yaw_deg: float | None = None) -> SynthBody:
     """One posed stylised body, deterministic from ``seed``. ``family`` defaults to a draw from
-    the training families (never the held-out ones)."""
+    the training families (never the held-out ones). Yaw is uniform over 360 degrees, or within
+    +-yaw_deg of facing +z (as characters are delivered) when given."""
     rng = np.random.default_rng(seed)
     if family is None:
         names = list(TRAIN_FAMILY_P)
@@ -553,7 +555,8 @@ def make_body(body, seed: int, family: str | None = None, pose_family: str | Non
     elif family not in ("robot_hull", "robot_prim") and rng.random() < 0.15:
         rm = vertex_cluster(rm, float(rng.uniform(0.008, 0.02)))
     pose, pf = sample_pose(rng, pose_family)
-    root = Rotation.from_euler("yxz", [rng.uniform(0, 2 * np.pi), rng.normal(0, 0.1), rng.normal(0, 0.06)])
+    yaw = rng.uniform(0, 2 * np.pi) if yaw_deg is None else np.radians(rng.uniform(-yaw_deg, yaw_deg))
+    root = Rotation.from_euler("yxz", [yaw, rng.normal(0, 0.1), rng.normal(0, 0.06)])
     v, _ = lbs(rm, pose, body.parents, root.as_matrix())
     info.update(pose=pose.tolist(), root=root.as_rotvec().tolist())
     return SynthBody(v, rm.faces, rm.canonical, rm.part, family, pf, info)

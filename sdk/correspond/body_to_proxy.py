@@ -1,0 +1,237 @@
+"""Character mesh -> proxy surface point per vertex (body->proxy correspondence).
+
+    render N views (depth + normals, sdk.render)  ->  body_corr.onnx per pixel
+    (canonical |x|, y, z; side; sided part)  ->  unproject to vertices (visibility, view-angle
+    weights, average over views; unseen vertices by diffusion)  ->  apply the side to x  ->
+    nearest point on the proxy's canonical surface (face + barycentrics)  ->  confidence  ->
+    noise filter (sdk.correspond.noise_filter, as in the paper).
+
+Inputs are metres, y-up, facing +z (sdk.io normalises files to that).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
+from ..geometry import SurfaceIndex
+from ..render import Renderer, fit_rig
+from ..render.cameras import Cameras
+from ..render.netinput import body_net_input
+from ..render.unproject import diffuse_features, sample_vertices
+from ..results import hash_arrays, load_result, save_result
+from .noise_filter import noise_filter
+
+DEFAULT_MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models",
+                                  "body_corr.onnx")
+N_PARTS = 24
+#: sided SMPL-24 parts (left, right) pairs: part ids of sdk.body's joint order
+LR_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
+_LEFT = np.array([l for l, _ in LR_PAIRS])
+_RIGHT = np.array([r for _, r in LR_PAIRS])
+_MIRROR_PART = np.arange(N_PARTS)
+_MIRROR_PART[_LEFT], _MIRROR_PART[_RIGHT] = _RIGHT, _LEFT
+
+
+@dataclass(frozen=True)
+class BodyCorrOptions:
+    """size: render resolution (multiple of 16); n_azimuth x elevations_deg views, framed
+    tightly (orthographic); filter_iters: noise filter iterations (0 disables it);
+    part_constrained: snap each vertex to the proxy surface of its predicted part only."""
+
+    size: int = 128
+    n_azimuth: int = 8
+    elevations_deg: tuple = (-10.0, 20.0, 50.0)
+    filter_iters: int = 4
+    part_constrained: bool = False
+    model_path: str | None = None
+
+
+@dataclass
+class BodyCorrespondence:
+    """Per character vertex (N): the matched proxy surface point and how far to trust it.
+
+    face_id (N,) i64 and bary (N,3) f64: proxy surface point (docs/contracts.md);
+    canonical (N,3) f64: that point in the proxy's canonical space (metres);
+    predicted (N,3) f64: the network's canonical coordinate before snapping (metres);
+    part (N,) u8: predicted sided SMPL-24 part; side_prob (N,) P(character's left);
+    confidence (N,) in [0,1]; seen (N,) bool: visible in >= 1 view (else filled by diffusion);
+    valid (N,) bool: kept by the noise filter (and seen); energy (N,): last filter energy.
+    """
+
+    face_id: np.ndarray
+    bary: np.ndarray
+    canonical: np.ndarray
+    predicted: np.ndarray
+    part: np.ndarray
+    side_prob: np.ndarray
+    confidence: np.ndarray
+    seen: np.ndarray
+    valid: np.ndarray
+    energy: np.ndarray
+    n_views: int = 0
+    filter_kept: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    model: str = ""
+    options: dict = field(default_factory=dict)
+
+    def save(self, path: str, key: str | None = None) -> str:
+        return save_result(self, path, key)
+
+    @classmethod
+    def load(cls, path: str) -> "BodyCorrespondence":
+        return load_result(cls, path)
+
+
+class BodyCorrModel:
+    """onnxruntime session of body_corr.onnx (create once, reuse for many characters)."""
+
+    def __init__(self, path: str | None = None, threads: int = 1):
+        import onnxruntime as ort
+
+        self.path = path or DEFAULT_MODEL_PATH
+        if not os.path.isfile(self.path):
+            raise ModelFileError(f"{self.path}: body correspondence model not found (export it with "
+                                 "export/export_body_corr.py)")
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(self.path, so, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise ModelFileError(f"{self.path}: not a loadable ONNX model ({e})") from e
+        with open(self.path, "rb") as fh:
+            self.hash = hash_arrays(np.frombuffer(fh.read(), np.uint8))
+
+    def __call__(self, x: np.ndarray, batch: int = 8):
+        """x (n,5,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""
+        outs = [self.session.run(["coord", "side", "part"], {"input": x[a:a + batch].astype(np.float32)})
+                for a in range(0, len(x), batch)]
+        return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
+
+
+def _log_softmax(z: np.ndarray, axis: int) -> np.ndarray:
+    z = z - z.max(axis=axis, keepdims=True)
+    return z - np.log(np.exp(z).sum(axis=axis, keepdims=True))
+
+
+def _check_character(vertices, faces):
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
+        raise InvalidMeshError(f"character: vertices must be (N,3) with N >= 4, got {v.shape}")
+    if not np.isfinite(v).all():
+        raise InvalidMeshError("character: vertices contain NaN or inf")
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or not np.issubdtype(f.dtype, np.integer):
+        raise InvalidMeshError(f"character: faces must be a non-empty integer (F,3) array, got {f.shape}")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InvalidMeshError(f"character: face indices out of range [0, {len(v)})")
+    ext = np.ptp(v, axis=0)
+    if ext[1] <= 0 or ext[1] < 0.3 * ext.max():
+        raise NotHumanoidError(f"character: extent (x, y, z) = {np.round(ext, 3).tolist()} m is not upright "
+                               "(y must be the up axis; load it through sdk.io)")
+    return v, f.astype(np.int64)
+
+
+def predict_pixels(model: BodyCorrModel, renderer: Renderer, vertices, faces, cams: Cameras, size: int):
+    """Render and run the network: (render, coord (n,H,W,3), side logit (n,H,W), part logits (n,H,W,25))."""
+    g = renderer.render(vertices, faces, cams, size)
+    coord, side, part = model(body_net_input(g, cams))
+    return g, coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
+
+
+def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
+    """View-angle-weighted vertex fusion of per-pixel outputs.
+
+    Returns coord (N,3) mirror-invariant (|x|, y, z)/height, side_prob (N,), part_logp (N,24),
+    spread (N,) weighted std of the coordinate across views, seen (N,).
+    """
+    n = len(vertices)
+    c = samples.gather(coord).astype(np.float64)
+    s = 1.0 / (1.0 + np.exp(-samples.gather(side).astype(np.float64)))
+    lp = _log_softmax(samples.gather(part).astype(np.float64)[:, :N_PARTS], axis=1)
+    feats = np.concatenate([c, s[:, None], lp, (c * c).sum(1, keepdims=True)], axis=1)
+    acc, wsum = samples.weighted_mean(feats, n)
+    seen = wsum > 0
+    spread = np.sqrt(np.maximum(acc[:, -1] - (acc[:, :3] ** 2).sum(1), 0.0))
+    filled = diffuse_features(acc, seen, vertices, faces) if not seen.all() else acc
+    return filled[:, :3], filled[:, 3], filled[:, 4:4 + N_PARTS], np.where(seen, spread, 1.0), seen
+
+
+def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCorrOptions | None = None,
+                  model: BodyCorrModel | None = None, renderer: Renderer | None = None) -> BodyCorrespondence:
+    """Correspondence of every character vertex (N,3) m to the proxy ``body`` (sdk.body model)."""
+    opt = options or BodyCorrOptions()
+    if opt.size % 16 or opt.size < 32:
+        raise OptionsError(f"body_to_proxy: size must be a multiple of 16 and >= 32, got {opt.size}")
+    t0 = time.perf_counter()
+    tm = {}
+    v, f = _check_character(vertices, faces)
+    model = model or BodyCorrModel(opt.model_path)
+    own_r = renderer is None
+    renderer = renderer or Renderer()
+    try:
+        cams = fit_rig(v, opt.n_azimuth, tuple(opt.elevations_deg), orthographic_proj=True, tight=True,
+                       margin=1.05)
+        t = time.perf_counter()
+        g = renderer.render(v, f, cams, opt.size)
+        tm["render"] = time.perf_counter() - t
+        t = time.perf_counter()
+        coord, side, part = model(body_net_input(g, cams))
+        coord, side, part = coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
+        tm["network"] = time.perf_counter() - t
+    finally:
+        if own_r:
+            renderer.release()
+    t = time.perf_counter()
+    samples = sample_vertices(g, cams, v, f)
+    c_abs, side_p, part_lp, spread, seen = fuse_vertex_predictions(samples, coord, side, part, v, f)
+    tm["unproject"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    sgn = np.where(side_p >= 0.5, 1.0, -1.0)
+    pred = np.c_[np.abs(c_abs[:, 0]) * sgn, c_abs[:, 1:]] * body.height
+    part_id = part_lp.argmax(1).astype(np.uint8)
+    canon = np.asarray(body.canonical, np.float64)
+    bfaces = np.asarray(body.faces, np.int64)
+    if opt.part_constrained:
+        fpart = np.asarray(body.vertex_part24)[bfaces].max(1)  # a face's part: any of its vertices
+        face_id = np.zeros(len(v), np.int64)
+        bary = np.zeros((len(v), 3))
+        dist = np.zeros(len(v))
+        for p in np.unique(part_id):  # 24 parts at most
+            sel = part_id == p
+            fids = np.nonzero(fpart == p)[0]
+            if len(fids) == 0:
+                fids = np.arange(len(bfaces))
+            idx = SurfaceIndex.build(canon, bfaces[fids])
+            d, _, fi, b = idx.query(pred[sel])
+            face_id[sel], bary[sel], dist[sel] = fids[fi], b, d
+    else:
+        dist, _, face_id, bary = SurfaceIndex.build(canon, bfaces).query(pred)
+    matched = np.einsum("nk,nkc->nc", bary, canon[bfaces[face_id]])
+    tm["match"] = time.perf_counter() - t
+
+    # confidence: certain side, certain part, views agreeing, prediction near the proxy surface
+    side_cert = np.abs(2.0 * side_p - 1.0)
+    part_cert = np.exp(part_lp.max(1))
+    h = body.height
+    conf = side_cert * part_cert * np.exp(-spread / 0.03) * np.exp(-dist / (0.03 * h))
+    conf = np.where(seen, np.clip(conf, 0.0, 1.0), 0.0)
+
+    t = time.perf_counter()
+    if opt.filter_iters > 0 and seen.sum() >= 4:
+        nf = noise_filter(v, f, matched, valid=seen, max_iters=opt.filter_iters)
+        valid, energy, kept = nf.valid, nf.energy, nf.kept_per_iteration
+    else:
+        valid, energy, kept = seen.copy(), np.zeros(len(v)), []
+    tm["filter"] = time.perf_counter() - t
+    tm["total"] = time.perf_counter() - t0
+    return BodyCorrespondence(face_id=face_id, bary=bary, canonical=matched, predicted=pred, part=part_id,
+                              side_prob=side_p, confidence=conf, seen=seen, valid=valid, energy=energy,
+                              n_views=len(cams), filter_kept=kept, timings={k: round(x, 4) for k, x in tm.items()},
+                              model=getattr(model, "hash", ""), options=dataclasses.asdict(opt))
