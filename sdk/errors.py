@@ -43,6 +43,10 @@ class RendererUnavailableError(LuivitonError, RuntimeError):
         )
 
 
+class SpectralError(LuivitonError, RuntimeError):
+    """Spectral operators (Laplacian eigenbasis) could not be computed for a mesh."""
+
+
 class RegistrationError(LuivitonError, RuntimeError):
     """A registration (NLopt) fit failed or produced non-finite parameters."""
 
