@@ -338,21 +338,36 @@ def operators_key(v: np.ndarray, f: np.ndarray, opt: OperatorOptions) -> str:
     return h.hexdigest()[:24]
 
 
-def _compute(v: np.ndarray, f: np.ndarray, opt: OperatorOptions, key: str) -> SpectralOperators:
+def welded_mesh(vertices, faces, weld_tol: float = OperatorOptions.weld_tol):
+    """The mesh operators are built on: coincident vertices merged, degenerate faces and
+    unreferenced vertices dropped.  Returns (vc (m,3), fc (G,3), rep (N,), remap (N,)) where
+    rep is the weld representative of each input vertex and remap[rep[i]] its compact index
+    (-1 for unreferenced vertices)."""
+    v, f = _validate(vertices, faces)
     n = v.shape[0]
-    k = int(opt.k_eig)
-    rep = weld_vertices(v, opt.weld_tol)
+    rep = weld_vertices(v, weld_tol)
     fw = rep[f]
     fw = fw[(fw[:, 0] != fw[:, 1]) & (fw[:, 1] != fw[:, 2]) & (fw[:, 2] != fw[:, 0])]
     if len(fw) == 0:
         raise InvalidMeshError("operators: every face is degenerate (repeated vertex indices after welding)")
-    # compact to the referenced representatives
     used = np.unique(fw)
-    m = len(used)
     remap = np.full(n, -1, dtype=np.int64)
-    remap[used] = np.arange(m)
-    fc = remap[fw]
-    vc = v[used]
+    remap[used] = np.arange(len(used))
+    return v[used], remap[fw], rep, remap
+
+
+def laplacian(vertices, faces, weld_tol: float = OperatorOptions.weld_tol):
+    """Tufted-cover cotan Laplacian L (m,m) (weak form, PSD) and lumped mass M (m,m) of the
+    welded mesh (see :func:`welded_mesh`)."""
+    vc, fc, _, _ = welded_mesh(vertices, faces, weld_tol)
+    return _laplacian(vc, fc)
+
+
+def _compute(v: np.ndarray, f: np.ndarray, opt: OperatorOptions, key: str) -> SpectralOperators:
+    n = v.shape[0]
+    k = int(opt.k_eig)
+    vc, fc, rep, remap = welded_mesh(v, f, opt.weld_tol)
+    m = len(vc)
 
     L, M = _laplacian(vc, fc)
     mc = np.asarray(M.diagonal()).astype(np.float64)

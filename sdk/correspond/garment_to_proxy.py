@@ -1,0 +1,215 @@
+"""Garment -> proxy correspondence: where on the proxy body each garment vertex belongs.
+
+    corr = garment_to_proxy(mesh.vertices, mesh.faces)          # default body and model
+    corr.face_id, corr.bary      # proxy surface point per garment vertex
+    corr.uv, corr.canonical      # proxy UV (seam-safe, from the surface point) / network output
+    corr.confidence              # (N,) in [0, 1]
+    corr.facing                  # "as_given" or "turned_180" (see below)
+
+Pipeline: positions normalised (``features.normalize_positions``) -> spectral and gradient
+operators (``operators.compute_operators``, NumPy/SciPy) -> the DiffusionNet ONNX model
+(``sdk/models/garment_corr.onnx``, onnxruntime) -> per-vertex canonical xyz -> closest point on
+the canonical proxy surface (face id + barycentrics) -> UV through ``body.faces_uv`` and part.
+
+Facing: garments arrive upright but not always facing +z.  The network is run on the garment
+as given and turned by 180 degrees about the vertical axis (operators are intrinsic, so only the
+input features change), and the more self-consistent prediction is kept: lower mean distance
+of the predicted canonical points to the proxy surface plus disagreement between the part head
+and the part of the projected point.  ``facing_scores`` records both scores.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InvalidMeshError, ModelFileError
+from ..geometry import SurfaceIndex
+from ..results import load_result, save_result
+from .features import input_features, normalize_positions
+from .operators import OperatorOptions, SpectralOperators, compute_operators
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "garment_corr.onnx"
+INPUT_NAMES = ("features", "mass", "evals", "evecs", "grad_idx", "grad_wx", "grad_wy")
+
+# weight of the part-agreement term in the facing score (residuals are height-normalised)
+_FACING_PART_WEIGHT = 0.05
+# residual (m) at which the confidence drops to 1/e
+_CONF_RESIDUAL = 0.03
+
+
+@dataclass
+class GarmentCorrOptions:
+    """model_path: ONNX file (default: the shipped model). detect_facing: also try the garment
+    turned by 180 degrees. cache_dir: operator cache folder (None = no cache). threads: ORT
+    intra-op threads (None = onnxruntime's default)."""
+
+    model_path: str | None = None
+    detect_facing: bool = True
+    cache_dir: str | None = None
+    threads: int | None = None
+
+
+@dataclass
+class GarmentCorrespondence:
+    """Per garment vertex (N = number of input vertices, input order kept).
+
+    face_id (N,) int64   proxy face of the surface point
+    bary (N,3) f64       barycentrics in that face
+    uv (N,2) f64         proxy UV of the surface point (through faces_uv, so seams are safe)
+    canonical (N,3) f64  network output: canonical proxy coordinate (m)
+    surface_point (N,3)  the projection of ``canonical`` onto the canonical proxy surface (m)
+    part (N,) int64      proxy part (24-joint layout) of the surface point
+    part_pred (N,) int64 the part head's own argmax
+    confidence (N,) f64  in [0,1]: part probability x exp(-residual / 3 cm)
+    facing str           "as_given" or "turned_180" (the evaluation that was kept)
+    facing_scores dict   {"as_given": score, "turned_180": score} (lower is better)
+    timings dict         seconds per step
+    model str            model file name
+    """
+
+    face_id: np.ndarray
+    bary: np.ndarray
+    uv: np.ndarray
+    canonical: np.ndarray
+    surface_point: np.ndarray
+    part: np.ndarray
+    part_pred: np.ndarray
+    confidence: np.ndarray
+    facing: str = "as_given"
+    facing_scores: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    model: str = ""
+
+    def save(self, path: str, key: str | None = None) -> str:
+        return save_result(self, path, key=key)
+
+    @classmethod
+    def load(cls, path: str) -> "GarmentCorrespondence":
+        return load_result(cls, path)
+
+
+class GarmentCorrModel:
+    """A loaded garment_corr.onnx session plus the configuration stored in its metadata."""
+
+    def __init__(self, path: str | os.PathLike, threads: int | None = None):
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise ModelFileError(f"{path}: garment correspondence model not found "
+                                 "(export it with export/export_garment_corr.py)")
+        so = ort.SessionOptions()
+        if threads:
+            so.intra_op_num_threads = int(threads)
+        try:
+            self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise ModelFileError(f"{path}: not a loadable ONNX model ({type(e).__name__}: {e})") from None
+        meta = self.session.get_modelmeta().custom_metadata_map
+        try:
+            self.config = json.loads(meta["luiviton_config"])
+        except (KeyError, ValueError):
+            raise ModelFileError(f"{path}: ONNX file lacks the luiviton_config metadata") from None
+        names = [i.name for i in self.session.get_inputs()]
+        if tuple(names) != INPUT_NAMES:
+            raise ModelFileError(f"{path}: unexpected model inputs {names}, expected {list(INPUT_NAMES)}")
+        self.path = path
+        self.k_eig = int(self.config["k_eig"])
+        self.n_neighbors = int(self.config["n_neighbors"])
+
+    def run(self, features: np.ndarray, ops: SpectralOperators) -> tuple[np.ndarray, np.ndarray]:
+        """features (N,6) f32 -> canonical (N,3) f64 m, part logits (N,P) f64."""
+        feeds = dict(features=features.astype(np.float32), mass=ops.mass.astype(np.float32),
+                     evals=ops.evals.astype(np.float32), evecs=ops.evecs.astype(np.float32),
+                     grad_idx=ops.grad_idx.astype(np.int64), grad_wx=ops.grad_wx.astype(np.float32),
+                     grad_wy=ops.grad_wy.astype(np.float32))
+        can, logits = self.session.run(["canonical", "part_logits"], feeds)
+        return can.astype(np.float64), logits.astype(np.float64)
+
+
+_MODELS: dict[tuple, GarmentCorrModel] = {}
+_INDEX: dict[int, SurfaceIndex] = {}
+
+
+def load_model(path: str | os.PathLike | None = None, threads: int | None = None) -> GarmentCorrModel:
+    """Cached model session (one per path and thread count)."""
+    p = Path(path) if path is not None else DEFAULT_MODEL_PATH
+    key = (str(p.resolve()), threads)
+    if key not in _MODELS:
+        _MODELS[key] = GarmentCorrModel(p, threads)
+    return _MODELS[key]
+
+
+def _canonical_index(body) -> SurfaceIndex:
+    k = id(body)
+    if k not in _INDEX:
+        _INDEX[k] = SurfaceIndex.build(body.canonical, body.faces)
+    return _INDEX[k]
+
+
+def _softmax(z: np.ndarray) -> np.ndarray:
+    z = z - z.max(1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(1, keepdims=True)
+
+
+def _evaluate(model, xn, normals, ops, index, body):
+    can, logits = model.run(input_features(xn, normals), ops)
+    dist, pt, face, bary = index.query(can)
+    corner = body.faces[face, np.argmax(bary, 1)]
+    part = body.vertex_part24[corner].astype(np.int64)
+    prob = _softmax(logits)
+    part_pred = prob.argmax(1)
+    agree = float((part_pred == part).mean())
+    score = float(dist.mean() / body.height) + _FACING_PART_WEIGHT * (1.0 - agree)
+    return dict(can=can, dist=dist, pt=pt, face=face, bary=bary, part=part, part_pred=part_pred,
+                pmax=prob.max(1), score=score)
+
+
+def garment_to_proxy(vertices, faces, body=None, options: GarmentCorrOptions | None = None
+                     ) -> GarmentCorrespondence:
+    """Correspondence of every garment vertex to the proxy body surface.
+
+    vertices (N,3) metres, y-up (rest-posed garment; any facing about y), faces (F,3) int.
+    body: the proxy body (default: ``sdk.body.load_default_body()``).
+    Raises InvalidMeshError for malformed meshes, ModelFileError for a missing/bad model.
+    """
+    opt = options or GarmentCorrOptions()
+    if body is None:
+        from ..body import load_default_body
+
+        body = load_default_body()
+    timings = {}
+    t0 = time.perf_counter()
+    model = load_model(opt.model_path, opt.threads)
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise InvalidMeshError(f"garment_to_proxy: vertices must be (N,3) with N>0, got {v.shape}")
+    xn, _, _ = normalize_positions(v)
+    timings["load"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ops = compute_operators(xn, faces, OperatorOptions(k_eig=model.k_eig, n_neighbors=model.n_neighbors),
+                            cache_dir=opt.cache_dir)
+    timings["operators"] = time.perf_counter() - t0
+    index = _canonical_index(body)
+    t0 = time.perf_counter()
+    cands = {"as_given": _evaluate(model, xn, ops.normals, ops, index, body)}
+    if opt.detect_facing:
+        # 180 degrees about y: (x, z) -> (-x, -z), a rotation (frames keep their handedness)
+        flip = np.array([-1.0, 1.0, -1.0])
+        cands["turned_180"] = _evaluate(model, xn * flip, ops.normals * flip, ops, index, body)
+    timings["network_and_projection"] = time.perf_counter() - t0
+    facing = min(cands, key=lambda k: cands[k]["score"])
+    c = cands[facing]
+    uv = np.einsum("nk,nkc->nc", c["bary"], body.uv[body.faces_uv[c["face"]]])
+    conf = c["pmax"] * np.exp(-c["dist"] / _CONF_RESIDUAL)
+    return GarmentCorrespondence(
+        face_id=c["face"].astype(np.int64), bary=c["bary"], uv=uv, canonical=c["can"],
+        surface_point=c["pt"], part=c["part"], part_pred=c["part_pred"].astype(np.int64),
+        confidence=conf, facing=facing, facing_scores={k: d["score"] for k, d in cands.items()},
+        timings=timings, model=model.path.name)
