@@ -59,7 +59,12 @@ class BodyCorrespondence:
 def garment_correspondence(vertices, faces, body, method: str = "auto") -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
     if method == "auto" and os.path.exists(GARMENT_MODEL):
-        raise NotImplementedError  # wired when garment_corr.onnx lands
+        from .correspond.garment_to_proxy import garment_to_proxy
+
+        gc = garment_to_proxy(vertices, faces, body)
+        return GarmentCorrespondence(face_id=gc.face_id, bary=gc.bary, confidence=gc.confidence, method="network",
+                                     info={"facing": gc.facing, "facing_scores": gc.facing_scores,
+                                           "model": gc.model, "timings": gc.timings})
     f, b = garment_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (garment_corr.onnx missing)"
     return GarmentCorrespondence(face_id=f, bary=b, confidence=np.ones(len(f)), method=why)
@@ -67,7 +72,13 @@ def garment_correspondence(vertices, faces, body, method: str = "auto") -> Garme
 
 def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
     if method == "auto" and os.path.exists(BODY_MODEL):
-        raise NotImplementedError  # wired when body_corr.onnx lands
+        from .correspond.body_to_proxy import body_to_proxy
+
+        bc = body_to_proxy(vertices, faces, body)
+        w = bc.confidence * bc.valid
+        return BodyCorrespondence(char_index=np.arange(len(w)), face_id=bc.face_id, bary=bc.bary, weight=w,
+                                  method="network", info={"n_views": bc.n_views, "kept": float(bc.valid.mean()),
+                                                          "model": bc.model, "timings": bc.timings})
     f, b = character_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (body_corr.onnx missing)"
     return BodyCorrespondence(char_index=np.arange(len(f)), face_id=f, bary=b, weight=np.ones(len(f)), method=why)
@@ -83,20 +94,22 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
 
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
           body, opts, progress) -> "ClothResult":
+    """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
+    and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``)."""
     from .solve.cloth import ClothOptions, simulate
     from .solve.transition import make_transition
 
-    seq = make_transition(body, gfit, cfit, n_frames=opts.frames, n_static=opts.static_frames,
+    seq = make_transition(body, gfit.params(), cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
                           character_vertices=character.vertices, character_faces=character.faces,
                           character_frames=opts.character_frames)
     piece_mat = {}
     for gi, g in enumerate(garments):
         for pname in g.piece_names:
             piece_mat[f"{g.mesh.name}:{pname}"] = g.materials.get(pname, materials[gi])
-    copts = ClothOptions(material=materials[0], piece_materials=piece_mat,
-                         resize=None if opts.size is None else opts.size)
-    return simulate(outfit["vertices"], outfit["faces"], outfit["vertices"], seq, copts,
-                    vertex_piece=outfit["piece"], vertex_layer=outfit["layer"],
+    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size)
+    F = outfit["faces"]
+    return simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
+                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                     piece_names=outfit["piece_names"])
 
 
