@@ -29,8 +29,8 @@ from sdk.body import load_default_body  # noqa: E402
 from sdk.io import write_glb, write_text_atomic  # noqa: E402
 from sdk.rig import top_k  # noqa: E402
 
-GARMENT_SEED = 9_000_001      # generator seeds used for data: < 1e6
-CHARACTER_SEED = 9_000_002
+GARMENT_SEED = 77_000_001     # data seeds: garments 1e6+i (train), 9e6+i (val); bodies < 1e7
+CHARACTER_SEED = 77_000_002
 OUT = os.path.join(ROOT, "sdk", "assets")
 
 
