@@ -195,6 +195,17 @@ class BodyModel:
         y = self.v_template[:, 1]
         return float(y.max() - y.min())
 
+    def vertex_subset(self, idx) -> "BodyModel":
+        """A model posing only the vertices ``idx`` (same joints and shape space; no faces
+        worth the name): cheap Jacobian / preconditioner estimates on a sample of the surface."""
+        idx = np.asarray(idx, dtype=np.int64)
+        return BodyModel(v_template=self.v_template[idx], shapedirs=self.shapedirs[idx],
+                         J_template=self.J_template, J_shapedirs=self.J_shapedirs,
+                         weights=self.weights[idx], parents=self.parents,
+                         faces=np.zeros((1, 3), dtype=np.int64), joint_names=self.joint_names,
+                         posedirs=None if self.posedirs is None else self.posedirs[idx],
+                         source=f"{self.source or 'body'} (subset of {len(idx)} vertices)")
+
     def zero_params(self) -> BodyParams:
         return BodyParams(pose=np.zeros((self.J, 3)), betas=np.zeros(self.B),
                           transl=np.zeros(3), displacement=None, scale=None)

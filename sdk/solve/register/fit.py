@@ -26,7 +26,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ...errors import InvalidMeshError, OptionsError
-from .geom import MeshProjector, boundary_vertices, face_normals, uniform_laplacian
+from .geom import (MeshProjector, boundary_vertices, face_normals, uniform_laplacian,
+                   vertex_normals)
 from .init import init_pose_by_parts, robust_similarity, root_alignment
 from .limits import joint_limits
 from .optim import Objective, Priors, diag_scales, run_lbfgs, whitening
@@ -78,12 +79,13 @@ class GarmentFitOptions:
     w_pose_limits: float = 1e-3
     w_pose_l2: float = 1e-8
     w_lap: float = 1e-3
-    w_pene: float = 30.0
+    w_pene: float = 300.0
     corres_sigma: float | None = 0.05
     margin: float = 0.003                  # keep the proxy this far behind the garment (m)
     cover_radius: float = 0.03             # proxy vertices this close (canonical) to a match are covered
     pair_radius: float = 0.12              # ignore coverage pairs farther than this (m)
     boundary_clearance: float = 0.02       # ... or whose garment point is this near an open edge
+    min_facing: float = 0.2                # ... or whose garment face does not face the proxy's way
     outer: int = 4
     corres_rounds: int = 6
     maxeval_corres: int = 40
@@ -136,6 +138,12 @@ def _points_parts(body, S):
     return np.asarray(np.argmax(S @ body.weights, axis=1)).ravel()
 
 
+def _jac_body(body, n: int = 1500):
+    """A fixed, seeded vertex sample of ``body`` for the whitening Hessian (see optim.whitening)."""
+    idx = np.random.default_rng(12345).choice(body.V, min(n, body.V), replace=False)
+    return body.vertex_subset(np.sort(idx))
+
+
 def _schedule(sigma):
     """Robust-scale annealing for the correspondence rounds: 0.3 m, 0.1 m, then ``sigma``."""
     if sigma is None:
@@ -160,7 +168,7 @@ def _whitened_rounds(body, obj, params, active, w_data, prior_diag, rounds, maxe
         if sigmas:
             corr.sigma = sigmas[min(r, len(sigmas) - 1)]
         pd = dict(prior_diag, betas=prior_diag.get("betas", 0.0) + _box_curvature(params, obj.priors))
-        A = whitening(body, params, active, w_data, pd)
+        A = whitening(body, params, active, w_data, pd, jac_body=_jac_body(body))
         params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=maxeval,
                                 name=f"{label}{r}")
         reports.append(rep)
@@ -262,7 +270,8 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
         info = {}
         for r in range(rounds):
             A = whitening(body, params, active[:4], w_data, dict(
-                prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)))
+                prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)),
+                jac_body=_jac_body(body))
             b2s, s2b, info = pair_terms(params, s2b_idx)
             obj.terms = {"corres": (opt.w_corres, corr), "b2s": (opt.w_b2s, b2s),
                          "s2b": (opt.w_s2b, s2b)}
@@ -323,15 +332,23 @@ def _orient_normals(gv, gf, targets_posed):
     return np.where(flip[lab][:, None], -fn, fn), int(flip.sum())
 
 
-def proxy_outside_garment(body_vertices, covered, gv, gf, outward, margin=0.0, pair_radius=0.12,
-                          boundary_clearance=0.02, projector=None, boundary_tree=None):
-    """Signed distances (M,) of covered proxy vertices to the plane of their nearest garment face
-    (> 0 = in front of the garment = outside it), with the mask of valid pairs."""
-    proj = projector or MeshProjector(gv, gf, k=4, dense=True)
-    p = body_vertices[covered]
+def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
+                          pair_radius=0.12, boundary_clearance=0.02, min_facing=0.2,
+                          projector=None, boundary_tree=None):
+    """Which covered proxy vertices lie in front of (outside) the garment.
+
+    Each covered proxy vertex is paired with its nearest garment face; a pair counts only if it
+    is close (``pair_radius`` m), away from the garment's open edges (``boundary_clearance``)
+    and facing the same way as the proxy there (garment outward normal . proxy normal >
+    ``min_facing``) — which rejects the sleeve's inner side seen from the torso in an armpit,
+    or the other leg in a crotch. The signed distance is to the plane of that face (> 0 =
+    outside). Returns (sd (M,), valid (M,) bool, face (M,)) for the covered vertices."""
+    proj = projector or MeshProjector(gv, gf, dense=True)
+    p = proxy_vertices[covered]
     fid, _, q, d2 = proj.query(p)
     sd = np.einsum("ij,ij->i", p - gv[gf[fid, 0]], outward[fid])
-    valid = np.sqrt(d2) <= pair_radius
+    npx = vertex_normals(proxy_vertices, proxy_faces)[covered]
+    valid = (np.sqrt(d2) <= pair_radius) & (np.einsum("ij,ij->i", npx, outward[fid]) > min_facing)
     if boundary_tree is not None:
         db, _ = boundary_tree.query(q)
         valid &= db > boundary_clearance
@@ -394,16 +411,16 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
     # 3. + penetration term, ICP-style rounds (re-pair covered vertices with garment faces)
     for r in range(opt.outer):
         verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
-        sd, valid, fid = proxy_outside_garment(verts, covered, gv, gf, outward, 0.0,
+        sd, valid, fid = proxy_outside_garment(verts, body.faces, covered, gv, gf, outward,
                                                opt.pair_radius, opt.boundary_clearance,
-                                               gproj, btree)
+                                               opt.min_facing, gproj, btree)
         idx = covered[valid]
         pene = OutsidePenaltyTerm(idx=idx, anchor=gv[gf[fid[valid], 0]],
                                   normal=outward[fid[valid]], margin=opt.margin)
         obj.terms = {"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap),
                      "pene": (opt.w_pene, pene)}
         f_before = obj(params, want_grad=False)[0]
-        A = whitening(body, params, active, opt.w_c2s, prior_diag)
+        A = whitening(body, params, active, opt.w_c2s, prior_diag, jac_body=_jac_body(body))
         params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=opt.maxeval_pene,
                                 name=f"pene{r}")
         reports.append(rep)
@@ -411,8 +428,9 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
             break
 
     verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
-    sd, valid, _ = proxy_outside_garment(verts, covered, gv, gf, outward, 0.0, opt.pair_radius,
-                                         opt.boundary_clearance, gproj, btree)
+    sd, valid, _ = proxy_outside_garment(verts, body.faces, covered, gv, gf, outward,
+                                         opt.pair_radius, opt.boundary_clearance, opt.min_facing,
+                                         gproj, btree)
     final = obj(params, want_grad=False)
     stats = dict(stop_reason=reports[-1].stop_reason, stages=[r.as_dict() for r in reports],
                  n_evals=int(sum(r.n_evals for r in reports)),

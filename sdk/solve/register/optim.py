@@ -119,7 +119,10 @@ class Objective:
 
 def _vertex_jacobian(body, params, groups, eps=1e-6):
     """Forward-difference Jacobian of the posed vertices w.r.t. the global parameter groups:
-    (3V, n) with columns in group order; one forward per parameter (~100 of them)."""
+    (3V, n) with columns in group order; one forward per parameter (~100 of them).
+    ``body`` may be a vertex subset (BodyModel.vertex_subset); displacement is then ignored."""
+    if params.get("displacement") is not None and len(params["displacement"]) != body.V:
+        params = dict(params, displacement=None)
     base = body.forward(params["pose"], params["betas"], params["transl"],
                         params["displacement"], params["scale"]).vertices.reshape(-1)
     cols = []
@@ -138,7 +141,7 @@ def _vertex_jacobian(body, params, groups, eps=1e-6):
 
 
 def whitening(body, params: dict, groups: tuple, data_weight: float = 1.0,
-              prior_diag: dict | None = None) -> np.ndarray:
+              prior_diag: dict | None = None, jac_body=None) -> np.ndarray:
     """Linear change of variables p = p0 + A y for the global parameters (pose, betas, transl,
     scale) that makes the Gauss-Newton Hessian of a mean-squared vertex term the identity
     (A = H^-1/2 via an eigendecomposition, H = 2 w J^T J / V + prior curvature).
@@ -146,9 +149,12 @@ def whitening(body, params: dict, groups: tuple, data_weight: float = 1.0,
     Why: the 98 global parameters are badly scaled (a finger rotation or the 20th beta moves the
     surface 100x less than the root translation) and strongly coupled (stature beta vs the y
     scale), and L-BFGS alone then needs thousands of evaluations. In these coordinates it
-    converges in tens. Returns A (n, n)."""
-    Jm = _vertex_jacobian(body, params, groups)
-    H = 2.0 * data_weight * (Jm.T @ Jm) / body.V
+    converges in tens. ``jac_body``: a vertex subset of ``body`` to estimate the Hessian on
+    (10x cheaper; the mean over a uniform sample estimates the mean over all vertices).
+    Returns A (n, n)."""
+    jb = jac_body if jac_body is not None else body
+    Jm = _vertex_jacobian(jb, params, groups)
+    H = 2.0 * data_weight * (Jm.T @ Jm) / jb.V
     if prior_diag:
         d = np.concatenate([np.broadcast_to(np.asarray(prior_diag.get(g, 0.0), dtype=np.float64),
                                             np.shape(params[g] if params[g] is not None else np.ones(3))).reshape(-1)

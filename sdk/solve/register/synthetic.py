@@ -12,6 +12,7 @@ import numpy as np
 from .geom import vertex_faces, vertex_normals
 from .limits import joint_limits
 
+TOPS = ("shirt", "longsleeve", "dress")
 GARMENT_PARTS = {
     "shirt": ["pelvis", "spine1", "spine2", "spine3", "left_collar", "right_collar",
               "left_shoulder", "right_shoulder"],
@@ -140,6 +141,10 @@ def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.0
     transl = np.array([0.0, 1.0, 0.0]) + rng.normal(scale=0.02, size=3)
     out = body.forward(pose, betas, transl)
     keepf = np.isin(body.vertex_part24[body.faces], parts).all(1)
+    if kind in TOPS:
+        # tops end above the crotch: drop rest-pose faces below the hip joints + 4 cm
+        hip_y = body.J_template[names.index("left_hip"), 1]
+        keepf &= body.v_template[body.faces][:, :, 1].min(1) > hip_y + 0.04
     faces_full = body.faces[keepf]
     used = np.unique(faces_full)
     remap = np.full(body.V, -1)
@@ -151,6 +156,12 @@ def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.0
     freq = rng.uniform(2, 6, size=3)
     wave = np.mean([np.sin(freq[i] * c[:, i] + phase[i]) for i in range(3)], axis=0)
     e = ease[0] + (ease[1] - ease[0]) * (0.5 + 0.5 * wave)
+    # the crotch is concave at a few cm radius: a full normal offset there folds the synthetic
+    # surface through itself, so ease fades to 2 mm between the legs (rest-pose coordinates)
+    hip_y = body.J_template[names.index("left_hip"), 1]
+    rc = body.v_template[used]
+    crotch = np.clip((hip_y + 0.02 - rc[:, 1]) / 0.05, 0, 1) * np.clip(1 - np.abs(rc[:, 0]) / 0.08, 0, 1)
+    e = e * (1 - crotch) + 0.002 * crotch
     gv = out.vertices[used] + e[:, None] * n[used]
     fid, bary = vertex_surface_points(body, used)
     return SyntheticCase(vertices=gv, faces=remap[faces_full], corr_index=np.arange(len(used)),
