@@ -291,8 +291,8 @@ def run_lbfgs(objective: Objective, params: dict, active: tuple, scales: dict | 
         reason = "ROUNDOFF_LIMITED"
     except nlopt.ForcedStop:
         reason = "FORCED_STOP_NONFINITE" if state["nonfinite"] else "FORCED_STOP"
-    except (RuntimeError, ValueError) as e:       # nlopt.failure and friends
-        reason = f"FAILURE ({e})"
+    except (RuntimeError, ValueError, nlopt.exception) as e:   # nlopt.runtime_error & co
+        reason = "FORCED_STOP_NONFINITE" if state["nonfinite"] else f"FAILURE ({type(e).__name__})"
     if not np.isfinite(best["f"]):
         raise RegistrationError(f"{name}: NLopt found no finite objective value (stop: {reason})")
     p = unpack(best["x"])

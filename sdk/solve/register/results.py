@@ -76,6 +76,12 @@ class ProxyFit:
     def stop_reason(self) -> str:
         return self.stats.get("stop_reason", "")
 
+    # body-parameter names (sdk.body / sdk.solve.transition read these)
+    pose = property(lambda self: self.theta_c)
+    betas = property(lambda self: self.beta_c)
+    displacement = property(lambda self: None)
+    scale = property(lambda self: None)
+
     def params(self) -> dict:
         return dict(pose=self.theta_c, betas=self.beta_c, transl=self.transl,
                     displacement=None, scale=None)
@@ -111,6 +117,11 @@ class ProxyDFit:
     @property
     def stop_reason(self) -> str:
         return self.stats.get("stop_reason", "")
+
+    pose = property(lambda self: self.theta_b)
+    betas = property(lambda self: self.beta_b)
+    displacement = property(lambda self: self.d)
+    scale = property(lambda self: self.s)
 
     def params(self) -> dict:
         return dict(pose=self.theta_b, betas=self.beta_b, transl=self.transl,
