@@ -162,9 +162,30 @@ def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.0
     rc = body.v_template[used]
     crotch = np.clip((hip_y + 0.02 - rc[:, 1]) / 0.05, 0, 1) * np.clip(1 - np.abs(rc[:, 0]) / 0.08, 0, 1)
     e = e * (1 - crotch) + 0.002 * crotch
-    gv = out.vertices[used] + e[:, None] * n[used]
     fid, bary = vertex_surface_points(body, used)
-    return SyntheticCase(vertices=gv, faces=remap[faces_full], corr_index=np.arange(len(used)),
+    faces_g = remap[faces_full]
+    # offsetting along normals folds the surface through itself in tight concave spots (gluteal
+    # fold, crotch, armpit), which would leave the generating body "outside" its own garment:
+    # halve the ease around such spots until the generating body is fully inside
+    from scipy.spatial import cKDTree
+    from .fit import _orient_normals, proxy_outside_garment
+    from .geom import boundary_vertices
+    from .terms import bary_matrix
+    Sg = bary_matrix(body.faces, fid, bary, body.V)
+    dcov, _ = cKDTree(Sg @ body.canonical).query(body.canonical)
+    covered = np.where(dcov <= 0.03)[0]
+    bnd = boundary_vertices(faces_g, len(used))
+    for _ in range(6):
+        gv = out.vertices[used] + e[:, None] * n[used]
+        outward, _ = _orient_normals(gv, faces_g, out.vertices[used])
+        sd, valid, _ = proxy_outside_garment(out.vertices, body.faces, covered, gv, faces_g,
+                                             outward, boundary_tree=cKDTree(gv[bnd]))
+        bad = covered[valid & (sd > -0.001)]
+        if len(bad) == 0:
+            break
+        near = cKDTree(out.vertices[bad]).query(out.vertices[used])[0] < 0.04
+        e = np.where(near, 0.5 * e, e)
+    return SyntheticCase(vertices=gv, faces=faces_g, corr_index=np.arange(len(used)),
                          face_id=fid, bary=bary,
                          params=dict(pose=pose, betas=betas, transl=transl, scale=None,
                                      displacement=None),
