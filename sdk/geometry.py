@@ -246,7 +246,7 @@ class VoxelInside:
     surface: SurfaceIndex
 
     @classmethod
-    def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 12_000_000) -> "VoxelInside":
+    def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 4_000_000) -> "VoxelInside":
         from scipy import ndimage
 
         V = np.asarray(vertices, np.float64)
@@ -254,7 +254,7 @@ class VoxelInside:
         lo, hi = V.min(0), V.max(0)
         ext = hi - lo
         if h is None:
-            h = max(ext.max() / 400.0, (np.prod(ext + 1e-9) / max_voxels) ** (1 / 3))
+            h = max(ext.max() / 256.0, (np.prod(ext + 1e-9) / max_voxels) ** (1 / 3))
         origin = lo - 3 * h
         shape = np.ceil((ext + 6 * h) / h).astype(int) + 1
         surf = SurfaceIndex.build(V, F, spacing=h / 2, max_samples=3_000_000)
