@@ -332,6 +332,23 @@ def _orient_normals(gv, gf, targets_posed):
     return np.where(flip[lab][:, None], -fn, fn), int(flip.sum())
 
 
+def _arm_pose(body, params, part, w):
+    """The garment's arm pose as fitted: mean upper-arm angle below horizontal (deg) and 'A'
+    (> 25 deg) or 'T'; None when the garment has no sleeves (no matches on the upper arms)."""
+    names = body.joint_names
+    try:
+        js = [(names.index(f"{s}_shoulder"), names.index(f"{s}_elbow")) for s in ("left", "right")]
+    except ValueError:
+        return None
+    if sum(int(np.sum((part == a) & (w > 0))) for a, _ in js) < 20:
+        return None
+    J = body.forward(params["pose"], params["betas"], params["transl"]).joints
+    ang = [np.degrees(np.arcsin(np.clip((J[a, 1] - J[b, 1]) / max(np.linalg.norm(J[a] - J[b]), 1e-9),
+                                        -1, 1))) for a, b in js]
+    a = float(np.mean(ang))
+    return dict(below_horizontal_deg=round(a, 1), kind="A" if a > 25 else "T")
+
+
 def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
                           pair_radius=0.12, boundary_clearance=0.02, min_facing=0.2,
                           projector=None, boundary_tree=None):
@@ -436,6 +453,7 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
                  n_evals=int(sum(r.n_evals for r in reports)),
                  seconds=round(time.perf_counter() - t_start, 3), loss=float(final[0]),
                  parts={k: float(v) for k, v in final[2].items()},
+                 arm_pose=_arm_pose(body, params, part, w),
                  covered_vertices=int(len(covered)), checked_pairs=int(valid.sum()),
                  proxy_outside=int(np.sum(sd[valid] > 0)),
                  max_outside_m=float(max(sd[valid].max(), 0.0)) if valid.any() else 0.0,
