@@ -64,7 +64,7 @@ class CharacterFitOptions:
     corres_rounds: int = 6                 # whitened L-BFGS restarts on the correspondences
     maxeval_corres: int = 40               # evaluations per restart
     maxeval_pose: int = 40
-    maxeval_disp: int = 100
+    maxeval_disp: int = 60                 # (2 x 60 gives the same Chamfer as 2 x 100)
     fit_displacement: bool = True
     seed: int = 0
 
