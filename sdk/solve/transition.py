@@ -120,10 +120,19 @@ class BodySequence:
                        header["character_frames"])
 
 
+# names used by sdk.solve.register's ProxyFit (theta_c, beta_c) and ProxyDFit (theta_b,
+# beta_b, d, s) beside the body-model names
+_ALIASES = {"pose": ("pose", "theta_c", "theta_b", "theta"),
+            "betas": ("betas", "beta_c", "beta_b", "beta"),
+            "transl": ("transl",), "displacement": ("displacement", "d"), "scale": ("scale", "s")}
+
+
 def _get(obj, name, default=None):
-    if isinstance(obj, dict):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
+    for n in _ALIASES.get(name, (name,)):
+        v = obj.get(n) if isinstance(obj, dict) else getattr(obj, n, None)
+        if v is not None:
+            return v
+    return default
 
 
 def _params(obj, which: str, n_joints: int, n_betas: int, n_verts: int):
@@ -161,9 +170,11 @@ def make_transition(body, start, end, n_transition: int = 30, n_static: int = 10
       object with ``.vertices`` (V,3), plus ``faces``, ``J``/``B`` or ``v_template``
       (sdk.body contract).
     start: the proxy fitted inside the garment, with ``pose`` (J,3), ``betas`` (B,),
-      optional ``transl``; its displacement and scale are ignored (d = 0, s = 1 by design).
+      optional ``transl`` (a register ProxyFit works: theta_c, beta_c); its displacement and
+      scale are ignored (d = 0, s = 1 by design).
     end: the proxy+D fitted to the character: ``pose``, ``betas``, ``transl``,
-      ``displacement`` (V,3), ``scale`` (3,).  Attributes or dict keys.
+      ``displacement`` (V,3), ``scale`` (3,) (or a ProxyDFit: theta_b, beta_b, d, s).
+      Attributes or dict keys.
     n_transition frames go from alpha = 0 (frame 0, exactly ``start``) to alpha = 1 along a
     smoothstep; n_static frames repeat the end body.  With a character mesh the last
     ``character_frames`` frames (default: all static frames) collide with it instead.

@@ -115,6 +115,9 @@ class SurfaceTopology:
         self.faces = self.faces[area > 1e-14] if np.any(area > 1e-14) else self.faces
         self.two_sided = self.two_sided[area > 1e-14] if np.any(area > 1e-14) else self.two_sided
         self._build_samples(v, sample_spacing)
+        # optional voxel signed-distance field (sdf.VoxelSDF) deciding inside/outside for
+        # meshes whose normals cannot (set by the solver for real character meshes)
+        self.sdf = None
 
     def _build_samples(self, v, spacing):
         tri = v[self.faces]
@@ -254,8 +257,22 @@ def project(points, cand, topo: SurfaceTopology, verts, vnormals, verts_T=None) 
     n /= np.maximum(np.sqrt(np.einsum("ij,ij->i", n, n)), _EPS)[:, None]
     diff = points - cl
     dist = np.sqrt(d2[np.arange(M), best])
-    side = np.einsum("ij,ij->i", diff, n)
-    sign = np.where((side < 0) & ~topo.two_sided[face], -1.0, 1.0)
     far = dist > 1e-9
-    normal = np.where(far[:, None], diff * (sign / np.maximum(dist, _EPS))[:, None], n)
-    return Projection(face, bary, cl, sign * dist, normal, d2)
+    if topo.sdf is None:
+        side = np.einsum("ij,ij->i", diff, n)
+        sign = np.where((side < 0) & ~topo.two_sided[face], -1.0, 1.0)
+        normal = np.where(far[:, None], diff * (sign / np.maximum(dist, _EPS))[:, None], n)
+        return Projection(face, bary, cl, sign * dist, normal, d2)
+    # field-decided sign: deep inside -> escape along the field gradient; near the surface
+    # the side of the closest point is judged against the field's outward direction
+    phi, grad = topo.sdf.sample(points)
+    gl = np.sqrt(np.einsum("ij,ij->i", grad, grad))
+    gn = np.where(gl[:, None] > _EPS, grad / np.maximum(gl, _EPS)[:, None], n)
+    hh = 1.5 * topo.sdf.h
+    deep = phi < -hh
+    side = np.einsum("ij,ij->i", diff, gn)
+    sign = np.where(deep | ((phi < hh) & (side < 0)), -1.0, 1.0)
+    normal = np.where(far[:, None], diff * (sign / np.maximum(dist, _EPS))[:, None], gn)
+    normal = np.where(deep[:, None], gn, normal)
+    sd = np.where(deep, np.minimum(phi, -dist), sign * dist)
+    return Projection(face, bary, cl, sd, normal, d2)

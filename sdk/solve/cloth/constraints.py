@@ -61,6 +61,9 @@ class StretchSet:
         self._D = sp.csr_matrix((np.tile([1.0, -1.0], E), (r, self.edges.reshape(-1))),
                                 shape=(E, n_vertices))
         self.lam = np.zeros(E)
+        N = n_vertices
+        self._ii = [np.concatenate([self._i[sl] + c * N for c in range(3)]) for sl in self._slices]
+        self._jj = [np.concatenate([self._j[sl] + c * N for c in range(3)]) for sl in self._slices]
 
     def __len__(self):
         return len(self.edges)
@@ -87,16 +90,17 @@ class StretchSet:
             dlam = self._dlam(ln, slice(None), h2)
             x += self._S @ (d * (dlam / np.maximum(ln, _EPS))[:, None])
             return
-        # Gauss-Seidel on a component-major copy: contiguous rows, one colour at a time
-        xT = np.ascontiguousarray(x.T)
-        for sl in self._slices:
-            i, j = self._i[sl], self._j[sl]
-            d = np.take(xT, i, axis=1) - np.take(xT, j, axis=1)         # (3,m)
+        # Gauss-Seidel on a flat component-major copy (3N,): one colour at a time, 1-D
+        # gathers and scatters (vertices are unique within a colour)
+        xf = np.ascontiguousarray(x.T).reshape(-1)
+        for sl, ii, jj in zip(self._slices, self._ii, self._jj):
+            m = sl.stop - sl.start
+            d = (xf[ii] - xf[jj]).reshape(3, m)
             ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             c = d * (self._dlam(ln, sl, h2) / np.maximum(ln, _EPS))
-            xT[:, i] += c * self._wi[sl]
-            xT[:, j] -= c * self._wj[sl]
-        x[:] = xT.T
+            xf[ii] += (c * self._wi[sl]).reshape(-1)
+            xf[jj] -= (c * self._wj[sl]).reshape(-1)
+        x[:] = xf.reshape(3, -1).T
 
     def _dlam(self, ln, sel, h2):
         C = ln - self.rest[sel]

@@ -28,6 +28,8 @@ import numpy as np
 from ...errors import InvalidMeshError, OptionsError, SimulationError
 from ..transition import BodySequence
 from .collider import SurfaceFrame, SurfaceTopology, full_projection, project
+from .contact import BodyContact, interp_T
+from .sdf import VoxelSDF
 from .constraints import BendSet, StretchSet
 from .materials import Material, resolve_material
 from .proximity import find_pairs, project_pairs
@@ -64,11 +66,15 @@ class ClothOptions:
     piece_materials: {piece id or piece name: material spec} overriding ``material``.
     fps: frames per second of the body sequence (sets the frame time step).
     substeps / max_substeps: substeps per frame (more when the body moves fast).
-    iterations: constraint passes per substep.  method: "jacobi" | "gauss_seidel".
+    iterations: constraint passes per substep; each pass runs ``stretch_iterations``
+      stretch sweeps (stretch converges slowest and is the cheapest set) and, on every
+      ``bend_every``-th substep, one bending sweep with the matching time step.
+    method: "jacobi" | "gauss_seidel".
     relaxation: Jacobi over-relaxation factor (1 = plain averaging).
     body_thickness: cloth-body contact distance.  max_pushout: per-substep cap on the
       push-out of points that are already inside the body (initial penetration is undone
-      gradually while the body morphs).
+      gradually while the body morphs); the cap grows by 10 % for every substep a point
+      stays inside, so taut cloth cannot hold it there.
     friction_scale: multiplies the material friction coefficients.
     damping: None (material) or a velocity decay rate 1/s.  max_velocity: speed clamp m/s.
     self_collision: "auto" (between pieces / layers when there are several), "pieces" (same),
@@ -83,15 +89,20 @@ class ClothOptions:
       skip the per-substep contact test.
     k_candidates: candidate triangles per vertex per frame.  sample_spacing: surface sample
       spacing of the collider search tree.
+    character_sdf_voxel: voxel size of the signed-distance field that decides inside/outside
+      for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
+      normals instead.
     keep_frames: store every frame's positions (float32) in the result.
     """
     material: object = "cotton"
     piece_materials: dict = field(default_factory=dict)
     fps: float = 30.0
-    substeps: int = 10
-    max_substeps: int = 40
+    substeps: int = 20
+    max_substeps: int = 60
     iterations: int = 1
-    method: str = "jacobi"
+    stretch_iterations: int = 4
+    bend_every: int = 2
+    method: str = "gauss_seidel"
     relaxation: float = 1.5
     gravity: tuple = (0.0, -9.81, 0.0)
     body_thickness: float = 0.004
@@ -108,6 +119,7 @@ class ClothOptions:
     collision_band: float = 0.03
     k_candidates: int = 6
     sample_spacing: float = 0.02
+    character_sdf_voxel: float = 0.006
     keep_frames: bool = False
 
     def validate(self) -> "ClothOptions":
@@ -128,6 +140,8 @@ class ClothOptions:
         num("substeps", 1, 1000, integer=True)
         num("max_substeps", 1, 1000, integer=True)
         num("iterations", 1, 100, integer=True)
+        num("stretch_iterations", 1, 100, integer=True)
+        num("bend_every", 1, 100, integer=True)
         num("relaxation", 0, 2, strict_lo=True)
         num("body_thickness", 0)
         num("max_pushout", 0, strict_lo=True)
@@ -140,6 +154,7 @@ class ClothOptions:
         num("collision_band", 0)
         num("k_candidates", 1, 32, integer=True)
         num("sample_spacing", 0, strict_lo=True)
+        num("character_sdf_voxel", 0)
         if self.damping is not None:
             num("damping", 0)
         if self.method not in ("jacobi", "gauss_seidel"):
@@ -275,6 +290,7 @@ class _Garment:
     bend: BendSet
     n_pieces: int
     n_layers: int
+    piece_mass: np.ndarray
 
 
 def _resize_factor(resize, body: BodySequence) -> np.ndarray:
@@ -378,7 +394,8 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
 
     return _Garment(f, fp.astype(np.int64), fl, vertex_from_faces(fp, f, N),
                     vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend,
-                    n_pieces, int(len(np.unique(fl))))
+                    n_pieces, int(len(np.unique(fl))),
+                    np.bincount(fp, weights=area * per_face["density"], minlength=n_pieces))
 
 
 def _pin_targets(pins: Pins | None, x0, n_frames):
@@ -448,10 +465,16 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     proxy_topo = SurfaceTopology(body_sequence.faces, body_sequence.vertices[0],
                                  opts.sample_spacing, "body")
     char_topo = None
+    tm_sdf = 0.0
     if body_sequence.character_frames > 0:
         char_topo = SurfaceTopology(body_sequence.character_faces,
                                     body_sequence.character_vertices, opts.sample_spacing,
                                     "character")
+        if opts.character_sdf_voxel > 0:
+            ts = time.perf_counter()
+            char_topo.sdf = VoxelSDF(body_sequence.character_vertices, char_topo.faces,
+                                     opts.character_sdf_voxel)
+            tm_sdf = time.perf_counter() - ts
 
     sc = opts.self_collision
     use_cc = sc == "all" or (sc in ("auto", "pieces") and (G.n_pieces > 1 or G.n_layers > 1))
@@ -463,10 +486,10 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     gap = np.full(N, np.inf)      # signed body distance after the last contact step
     stats = {k: np.zeros(T) for k in STAT_NAMES}
     frames = np.zeros((T, N, 3), np.float32) if opts.keep_frames else None
-    tm = dict(setup=time.perf_counter() - t_start, frame_queries=0.0, constraints=0.0,
+    tm = dict(setup=time.perf_counter() - t_start, character_sdf=tm_sdf, frame_queries=0.0,
+              constraints=0.0,
               body_contact=0.0, cloth_contact=0.0, integrate=0.0)
     n_proj = 0                                   # constraint projections performed
-    n_requery = 0                                # per-substep candidate refreshes
 
     def collider(k):
         if body_sequence.uses_character(k):
@@ -478,73 +501,82 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     attach = None
 
     last_tgt = None
+    contact = BodyContact(opts, G.mu_s, G.mu_k, free, _K_SUB)
+    carry_pr = None                  # the previous frame's end query, reused when valid
     for k in range(T):
         tf = t_frame = time.perf_counter()
         topo, B1, is_char = collider(k)
         if topo is not prev_topo:
             start_surf = SurfaceFrame(topo, B1)
             B0 = B1
+            carry_pr = None
         else:
             B0 = prev_B
         moving = B0 is not B1 and not np.array_equal(B0, B1)
         end_surf = SurfaceFrame(topo, B1) if moving else start_surf
-        body_disp = float(np.max(np.linalg.norm(B1 - B0, axis=1))) if moving else 0.0
-        nsub = int(np.clip(np.ceil(body_disp / max(0.5 * opts.body_thickness, 1e-6)),
+        B0T = np.ascontiguousarray(B0.T)
+        dBT = np.ascontiguousarray((B1 - B0).T) if moving else None
+        body_disp = float(np.sqrt(np.max(_dot(dBT, dBT)))) if moving else 0.0
+
+        # frame-start query: candidates, exact projection, activity band, follow binding
+        speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+        band = opts.collision_band + body_disp + float(speed.max(initial=0.0)) * dt
+        pr0 = carry_pr if carry_pr is not None else _query(start_surf, x, opts, max(band, _FAR))
+        contact.begin_frame(topo, start_surf, end_surf, x, pr0, band)
+        act = contact.act
+        wf = np.zeros(N)
+        if moving and opts.follow_body > 0:
+            wf = opts.follow_body * np.clip(1 - np.maximum(pr0.dist, 0) / opts.follow_radius, 0, 1)
+        # substeps: the body may move at most half the contact thickness per substep relative
+        # to the cloth near it (the part of its motion the cloth is not carried along with)
+        rel_disp = 0.0
+        if moving and len(act):
+            db = interp_T(dBT, topo.faces[pr0.face[act]], pr0.bary[act])
+            rel_disp = float(np.max(np.sqrt(np.einsum("ij,ij->i", db, db)) * (1 - wf[act])))
+        nsub = int(np.clip(np.ceil(rel_disp / max(0.5 * opts.body_thickness, 1e-6)),
                            opts.substeps, opts.max_substeps))
         h = dt / nsub
         h2 = h * h
-
-        # frame-start query: candidates, exact projection, activity band, follow binding
-        speed = np.linalg.norm(v, axis=1)
-        band = opts.collision_band + body_disp + float(speed.max(initial=0.0)) * dt
-        pr0 = _query(start_surf, x, opts, max(band, _FAR))
-        act = np.nonzero(pr0.dist < band)[0]
-        cand_a = pr0.cand_sub[act]
-        x_q = x[act].copy()          # where the active vertices' candidates were found
-        t_q = np.zeros(len(act))
-        gap = pr0.dist.copy()
+        body_step = rel_disp / nsub
         if attach is None and pins is not None and pins.attach_to_body:
             attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x0[pin_idx] - pr0.closest[pin_idx],
                       topo, ~np.isfinite(pr0.dist[pin_idx]))
+        fol = None
         if moving and opts.follow_body > 0:
-            wf = opts.follow_body * np.clip(1 - np.maximum(pr0.dist, 0) / opts.follow_radius, 0, 1)
             fol = np.nonzero(wf > 0)[0]
             fol_fv = topo.faces[pr0.face[fol]]
             fol_b = pr0.bary[fol] * wf[fol, None]
-        else:
-            fol = None
         if use_cc:
             pairs = find_pairs(x, G.faces, G.rest, G.face_piece, G.face_layer, G.vertex_piece,
                                G.vertex_layer, np.where((pr0.dist < band)[:, None], pr0.normal, 0.0),
-                               opts.cloth_thickness, 2 * opts.cloth_thickness + float(speed.max(initial=0.0)) * dt,
+                               opts.cloth_thickness,
+                               2 * opts.cloth_thickness + float(speed.max(initial=0.0)) * dt,
                                sc == "all", opts.layer_weight)
         n0 = start_surf.normals
-        n1 = end_surf.normals
+        dn = end_surf.normals - n0 if moving else None
         tm["frame_queries"] += time.perf_counter() - tf
         decay = np.exp(-G.damping * h)[:, None]
+        gstep = g * h * free[:, None]
+        vmax2 = opts.max_velocity ** 2
         max_step2 = (opts.max_velocity * h) ** 2
         n_cc = 0
-        Bprev = B0
         for s in range(1, nsub + 1):
             t1 = s / nsub
             ti = time.perf_counter()
-            Bs = B0 + (B1 - B0) * t1 if moving else B0
-            v[free] += g * h
+            BsT = B0T + dBT * t1 if moving else B0T
+            dBsT = dBT * (1.0 / nsub) if moving else None
+            v += gstep
             v *= decay
-            sp2 = np.einsum("ij,ij->i", v, v)
-            fast = sp2 > opts.max_velocity ** 2
-            if np.any(fast):
-                v[fast] *= (opts.max_velocity / np.sqrt(sp2[fast]))[:, None]
+            _clamp_speed(v, vmax2)
             x_old = x
             xp = x + v * h
             if fol is not None:
-                dB = Bs - Bprev
-                shift = np.einsum("mk,mkj->mj", fol_b, dB[fol_fv])
+                shift = interp_T(dBsT, fol_fv, fol_b)
                 xp[fol] += shift
                 x_old = x.copy()
                 x_old[fol] += shift          # moving frame: carried motion is not velocity
             if pin_idx is not None:
-                tgt = _pin_target_at(pin_tg, k, t1, attach, Bs, topo, last_tgt)
+                tgt = _pin_target_at(pin_tg, k, t1, attach, BsT, topo, last_tgt)
                 last_tgt = tgt
                 if hard:
                     xp[pin_idx] = tgt
@@ -553,14 +585,19 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
             tc = time.perf_counter()
             G.stretch.begin_substep()
             G.bend.begin_substep()
+            do_bend = (s - 1) % opts.bend_every == 0
+            hb2 = h2 * min(opts.bend_every, nsub - s + 1) ** 2
             for _ in range(opts.iterations):
-                G.stretch.project(xp, h2)
-                G.bend.project(xp, h2)
+                for _ in range(opts.stretch_iterations):
+                    G.stretch.project(xp, h2)
+                if do_bend:
+                    G.bend.project(xp, hb2)
                 if pin_idx is not None and not hard:
                     a = pins.compliance / h2
                     wp = w[pin_idx]
                     xp[pin_idx] += (tgt - xp[pin_idx]) * (wp / (wp + a + _EPS))[:, None]
-            n_proj += opts.iterations * (len(G.stretch.edges) + len(G.bend.stencils))
+            n_proj += opts.iterations * (opts.stretch_iterations * len(G.stretch.edges)
+                                         + do_bend * len(G.bend.stencils))
             # substep-limited motion: no vertex moves more than max_velocity * h (this also
             # bounds constraint snaps, so nothing can jump through a limb)
             dx = xp - x_old
@@ -572,56 +609,8 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
             tm["constraints"] += time.perf_counter() - tc
 
             tb = time.perf_counter()
-            if len(act):
-                ns = n0 + (n1 - n0) * t1 if moving else n0
-                # refresh candidates of vertices that moved (relative to the body) more
-                # than half a sample spacing since their last search: sliding cloth
-                # must not be tested against faces it has left behind
-                drift = np.linalg.norm(xp[act] - x_q, axis=1) + body_disp * (t1 - t_q)
-                stale = np.nonzero(drift > 0.5 * opts.sample_spacing)[0]
-                if len(stale):
-                    surf = start_surf if t1 < 0.5 else end_surf
-                    c_new, d_new = surf.candidates(xp[act[stale]], opts.k_candidates,
-                                                   2 * opts.k_candidates, _FAR)
-                    pq = project(xp[act[stale]], c_new, topo, surf.vertices, surf.normals,
-                                 surf.vertices_T)
-                    cand_a[stale] = pq.nearest_candidates(c_new, cand_a.shape[1])
-                    x_q[stale] = xp[act[stale]]
-                    t_q[stale] = t1
-                    n_requery += len(stale)
-                pr = project(xp[act], cand_a, topo, Bs, ns, np.ascontiguousarray(Bs.T))
-                pen = opts.body_thickness - pr.dist
-                hit = (pen > 0) & free[act]
-                if np.any(hit):
-                    ia = act[hit]
-                    g0 = gap[ia]
-                    push = np.where(g0 < 0, np.minimum(pen[hit], opts.max_pushout), pen[hit])
-                    nrm = pr.normal[hit]
-                    xp[ia] += nrm * push[:, None]
-                    # friction: tangential motion relative to the body point, this substep
-                    if moving:
-                        fv = topo.faces[pr.face[hit]]
-                        dBc = np.einsum("mk,mkj->mj", pr.bary[hit], (Bs - Bprev)[fv])
-                    else:
-                        dBc = 0.0
-                    rel = xp[ia] - x[ia] - dBc
-                    tan = rel - nrm * np.einsum("ij,ij->i", rel, nrm)[:, None]
-                    tl = np.linalg.norm(tan, axis=1)
-                    stick = tl < G.mu_s[ia] * push
-                    scale = np.where(stick, 1.0,
-                                     np.minimum(G.mu_k[ia] * push / np.maximum(tl, _EPS), 1.0))
-                    xp[ia] -= tan * scale[:, None]
-                    # the part of the push that undoes a violation already present at the
-                    # start of the substep moves the cloth without giving it speed
-                    # (otherwise resolving an overlap launches the cloth off the body)
-                    pre = np.clip(opts.body_thickness - g0, 0.0, push)
-                    if x_old is x:
-                        x_old = x.copy()
-                    x_old[ia] += nrm * pre[:, None]
-                    gap[act] = pr.dist
-                    gap[ia] = pr.dist[hit] + push
-                else:
-                    gap[act] = pr.dist
+            ns = n0 + dn * t1 if moving else n0
+            x_old, hits = contact.apply(xp, x, x_old, BsT, dBsT, ns, t1, body_step, moving)
             tm["body_contact"] += time.perf_counter() - tb
 
             if use_cc:
@@ -631,14 +620,17 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 tm["cloth_contact"] += time.perf_counter() - tcc
 
             ti = time.perf_counter()
-            v = (xp - x_old) / h
+            v = (xp - x_old) * (1.0 / h)
+            if hits is not None:
+                # inelastic contact: no velocity into the body survives the substep (the
+                # velocity-free push-out would otherwise leave it in place forever)
+                ia, nrm, dBc = hits
+                vr = v[ia] - dBc * (1.0 / h)
+                vn = np.einsum("ij,ij->i", vr, nrm)
+                v[ia] -= nrm * np.minimum(vn, 0.0)[:, None]
             # clamp again: collision push-outs and constraint snaps must not become speed
-            sp2 = np.einsum("ij,ij->i", v, v)
-            fast = sp2 > opts.max_velocity ** 2
-            if np.any(fast):
-                v[fast] *= (opts.max_velocity / np.sqrt(sp2[fast]))[:, None]
+            _clamp_speed(v, vmax2)
             x = xp
-            Bprev = Bs
             tm["integrate"] += time.perf_counter() - ti
 
         if not np.all(np.isfinite(x)):
@@ -646,6 +638,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         tf = time.perf_counter()
         # end-of-frame check against the end body (also the next frame's start surface)
         pre = _query(end_surf, x, opts, _FAR)
+        carry_pr = pre
         tm["frame_queries"] += time.perf_counter() - tf
         strain = G.stretch.strain(x)
         stats["max_speed"][k] = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v), initial=0.0)))
@@ -664,8 +657,10 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     tm["total"] = total
     info = dict(n_vertices=N, n_faces=int(len(faces_in)), n_edges=int(len(G.stretch.edges)),
                 n_hinges=int(len(G.bend.stencils)), n_pieces=G.n_pieces, n_layers=G.n_layers,
+                piece_mass_kg=G.piece_mass.tolist(),
                 n_frames=T, cloth_contact=bool(use_cc), resize=resize.tolist(),
-                projections=int(n_proj), candidate_refreshes=int(n_requery),
+                projections=int(n_proj), candidate_refreshes=int(contact.n_refresh),
+                contact_tests=int(contact.n_tests),
                 projections_per_s=float(n_proj / max(tm["constraints"], 1e-9)),
                 body_duplicate_faces_removed=int(proxy_topo.n_duplicates_removed),
                 options=opts.to_dict(),
@@ -676,8 +671,10 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     return ClothResult(x, faces_in.copy(), frames, stats, tm, info)
 
 
-_FAR = 0.1        # m: points farther than this from every body sample count as far outside
-_K_SUB = 3        # candidate faces per vertex kept for the per-substep tests
+_FAR = 0.1        # m: KD search bound; points without a sample this close get their single
+                  # nearest face from an unbounded search (slower, but such points are few)
+_K_SUB = 6        # candidate faces per vertex kept for the per-substep tests (fewer lets
+                  # points slide under an uncovered face next to a mesh vertex)
 
 
 def _query(surf: SurfaceFrame, x, opts, max_distance):
@@ -693,13 +690,24 @@ def _query(surf: SurfaceFrame, x, opts, max_distance):
     return full
 
 
-def _pin_target_at(pin_tg, k, t, attach, Bs, topo, last):
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _clamp_speed(v, vmax2):
+    sp2 = np.einsum("ij,ij->i", v, v)
+    fast = sp2 > vmax2
+    if np.any(fast):
+        v[fast] *= np.sqrt(vmax2 / sp2[fast])[:, None]
+
+
+def _pin_target_at(pin_tg, k, t, attach, BsT, topo, last):
     a = pin_tg[max(k - 1, 0)]
     fixed = a + (pin_tg[k] - a) * t
     if attach is not None:
         face, bary, off, atopo, far = attach
         if atopo is not topo:            # collider switched to the character mesh: hold
             return last
-        ride = np.einsum("mk,mkj->mj", bary, Bs[atopo.faces[face]]) + off
+        ride = interp_T(BsT, atopo.faces[face], bary) + off
         return np.where(far[:, None], fixed, ride)    # pins far from the body stay put
     return fixed
