@@ -123,30 +123,35 @@ def test_tube_on_growing_cylinder_keeps_strain_low():
     assert rad.min() > 0.083
 
 
-def test_two_layers_stay_separated():
-    # inner and outer sleeve on a growing horizontal arm; the inner one is pushed into the
-    # outer one, which must stay outside it
-    ri, ro = 0.07, 0.074
+def _outside_fraction(x_outer, x_inner, f_inner):
+    topo = SurfaceTopology(f_inner, x_inner, 0.01)
+    fr = SurfaceFrame(topo, x_inner)
+    cand, _ = fr.candidates(x_outer, 6, 12)
+    return project(x_outer, cand, topo, fr.vertices, fr.normals).dist
+
+
+def test_two_layers_are_separated_in_layer_order():
+    # inner and outer sleeve on an arm; a band of the outer sleeve starts pushed through the
+    # inner one (and its rest shape keeps that dent): layer contact must put it outside
+    ri, ro = 0.07, 0.075
     vi, fi = tube(36, 12, ri, -0.15, 0.15, axis=0)
     vo, fo = tube(36, 12, ro, -0.15, 0.15, axis=0)
+    vo[:, 1:] *= np.where(np.abs(vo[:, 0]) < 0.05, 0.066 / ro, 1.0)[:, None]
     v = np.concatenate([vi, vo])
     f = np.concatenate([fi, fo + len(vi)])
     layer = np.r_[np.zeros(len(fi), int), np.ones(len(fo), int)]
     cv, cf = capped_cylinder(1.0, -0.4, 0.4, 36, 8, axis=0)
-    radii = np.concatenate([np.linspace(0.06, 0.066, 20), np.full(10, 0.066)])
-    body = BodySequence(np.stack([cv * [1.0, r, r] for r in radii]), cf)
-    r = simulate(v, f, v, body, ClothOptions(**FAST, cloth_thickness=0.003, gravity=(0, 0, 0)),
-                 face_layer=layer)
-    assert r.info["cloth_contact"] and r.info["n_layers"] == 2
-    x = r.vertices
-    inner_idx = np.arange(len(vi))
-    outer_idx = np.arange(len(vi), len(v))
-    topo = SurfaceTopology(fi, x[inner_idx], 0.01)
-    fr = SurfaceFrame(topo, x[inner_idx])
-    cand, _ = fr.candidates(x[outer_idx], 6, 12)
-    pr = project(x[outer_idx], cand, topo, fr.vertices, fr.normals)
-    assert np.mean(pr.dist > 0) > 0.99          # outer is outside the inner layer
-    assert np.percentile(pr.dist, 5) > 0.0015
+    body = BodySequence.static(cv * [1.0, 0.06, 0.06], cf, 25)
+    n = len(vi)
+    out = {}
+    for sc in ("auto", "off"):
+        r = simulate(v, f, v, body, ClothOptions(**FAST, cloth_thickness=0.003, gravity=(0, 0, 0),
+                                                 self_collision=sc), face_layer=layer)
+        out[sc] = _outside_fraction(r.vertices[n:], r.vertices[:n], fi)
+        if sc == "auto":
+            assert r.info["cloth_contact"] and r.info["n_layers"] == 2
+    assert np.all(out["auto"] > 0.002)                 # outer is outside the inner layer
+    assert np.mean(out["off"] < 0) > 0.2               # control: without it they stay crossed
 
 
 def test_pins_hold_and_follow_targets():

@@ -33,7 +33,8 @@ from .sdf import VoxelSDF
 from .constraints import BendSet, StretchSet
 from .materials import Material, resolve_material
 from .proximity import find_pairs, project_pairs
-from .topology import (bending_stencils, face_areas, face_pieces, lumped_masses,
+from .constraints import dihedral_and_gradients
+from .topology import (bending_stencils, face_areas, face_pieces,
                        nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
                        vertex_from_faces)
 
@@ -302,7 +303,7 @@ def _resize_factor(resize, body: BodySequence) -> np.ndarray:
 
 
 def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, piece_names,
-                   resize) -> _Garment:
+                   resize, rest_triangles=None) -> _Garment:
     N = len(x0)
     good = nondegenerate_faces(faces)
     f = faces[good]
@@ -351,10 +352,22 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
 
     rest = rest - rest.mean(axis=0)
     rest = rest * resize
-    area = face_areas(rest, f)
+    edges, he_edge = unique_edges(f)
+    if rest_triangles is None:
+        area = face_areas(rest, f)
+        L = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    else:
+        # per-face rest triangles (a sewing pattern): lengths and areas come from them; an
+        # edge shared by two faces gets the mean of its two pattern lengths
+        rt = rest_triangles[good] * resize
+        area = 0.5 * np.linalg.norm(np.cross(rt[:, 1] - rt[:, 0], rt[:, 2] - rt[:, 0]), axis=1)
+        he_len = np.linalg.norm(np.roll(rt, -1, axis=1) - rt, axis=2).reshape(-1)
+        L = (np.bincount(he_edge, weights=he_len, minlength=len(edges))
+             / np.maximum(np.bincount(he_edge, minlength=len(edges)), 1))
     if not np.any(area > 0):
         raise InvalidMeshError("garment rest shape has zero area")
-    mass = lumped_masses(rest, f, per_face["density"])
+    mass = np.bincount(f.reshape(-1), weights=np.repeat(area * per_face["density"] / 3.0, 3),
+                       minlength=N)
     used = mass > 0
     w = np.where(used, 1.0 / np.maximum(mass, _EPS), 0.0)
 
@@ -369,8 +382,6 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
     mu_k = vavg(per_face["friction_dynamic"]) * opts.friction_scale
 
     # stretch: per-edge compliance from the membrane compliance and the edge's area share
-    edges, he_edge = unique_edges(f)
-    L = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
     edge_area = np.bincount(he_edge, weights=np.repeat(area / 3.0, 3), minlength=len(edges))
     edge_face = np.zeros(len(edges), np.int64)
     edge_face[he_edge] = np.repeat(np.arange(len(f)), 3)
@@ -382,10 +393,13 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
                          N, opts.method, opts.relaxation)
 
     st, fpair = bending_stencils(f)
-    from .constraints import dihedral_and_gradients
-    th0, _, ok = dihedral_and_gradients(rest[st])
-    st, fpair, th0 = st[ok], fpair[ok], th0[ok]
-    le = np.linalg.norm(rest[st[:, 1]] - rest[st[:, 0]], axis=1)
+    if rest_triangles is None:
+        th0, _, ok = dihedral_and_gradients(rest[st])
+        st, fpair, th0 = st[ok], fpair[ok], th0[ok]
+    else:
+        th0 = np.zeros(len(st))                  # a pattern is flat: every hinge rests at 0
+    hinge_edge = np.searchsorted(edges[:, 0] * N + edges[:, 1], st[:, 0] * N + st[:, 1])
+    le = L[hinge_edge]
     a2 = area[fpair[:, 0]] + area[fpair[:, 1]]
     # discrete-shell hinge weight: k_hinge = k_bend * 3 |e|^2 / (A1 + A2)
     alpha_b = per_face["bend_compliance"][fpair[:, 0]] * a2 / np.maximum(3 * le ** 2, _EPS)
@@ -425,7 +439,7 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
 # ----------------------------------------------------------------------------- simulate
 def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
              options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
-             piece_names=None, pins: Pins | None = None) -> ClothResult:
+             piece_names=None, pins: Pins | None = None, rest_triangles=None) -> ClothResult:
     """Fit a garment to a body sequence with XPBD.  Pure function: inputs are not modified.
 
     garment_verts (N,3) m: the garment placed on the body of frame 0.
@@ -436,6 +450,9 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     face_piece (F,) ints: garment pieces (default: connected components); piece_names
       lets ``options.piece_materials`` use names.  face_layer (F,) ints: 0 = innermost.
     pins: optional :class:`Pins`.
+    rest_triangles (F,3,3) m: optional per-face rest triangles (e.g. sewing-pattern panels
+      laid out in 3D); then rest lengths, areas and masses come from them, every hinge rests
+      flat, and rest_verts only centres the resize.
     Returns a :class:`ClothResult`; output vertex count/order equal the input's.
     """
     t_start = time.perf_counter()
@@ -449,7 +466,13 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         raise OptionsError("body_sequence: expected a sdk.solve.transition.BodySequence")
     T = body_sequence.n_frames
     resize = _resize_factor(opts.resize, body_sequence)
-    G = _setup_garment(x0, faces_in, rest_in, opts, face_piece, face_layer, piece_names, resize)
+    if rest_triangles is not None:
+        rest_triangles = np.asarray(rest_triangles, dtype=np.float64)
+        if rest_triangles.shape != (len(faces_in), 3, 3) or not np.all(np.isfinite(rest_triangles)):
+            raise InvalidMeshError(f"rest_triangles must be finite ({len(faces_in)},3,3), got "
+                                   f"{rest_triangles.shape}")
+    G = _setup_garment(x0, faces_in, rest_in, opts, face_piece, face_layer, piece_names, resize,
+                       rest_triangles)
     N = len(x0)
 
     pin_idx, pin_tg = _pin_targets(pins, x0, T)
@@ -663,6 +686,8 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 contact_tests=int(contact.n_tests),
                 projections_per_s=float(n_proj / max(tm["constraints"], 1e-9)),
                 body_duplicate_faces_removed=int(proxy_topo.n_duplicates_removed),
+                character_duplicate_faces_removed=(int(char_topo.n_duplicates_removed)
+                                                   if char_topo is not None else 0),
                 options=opts.to_dict(),
                 inputs=dict(garment=_digest(x0, faces_in), rest=_digest(rest_in),
                             body=body_sequence.digest(),

@@ -1,0 +1,375 @@
+"""Benchmark: the XPBD cloth fitting solver (sdk.solve.cloth).
+
+Sections (all in one run, one core):
+  garment   a 10k-vertex long-sleeve garment (synthetic, cut from the posed proxy, offset
+            ~1.7 cm, subdivided once) moved along a 40-frame transition to a differently
+            shaped / posed / scaled proxy body (ground-truth registration).  Goal <= 20 s.
+            Beside it, in the same run, the simplest methods a user would try instead:
+              * baseline_pbd: plain PBD, 1 step per frame, 10 Jacobi stretch iterations, push-
+                out to the nearest body *vertex* (no substeps, no triangles, no friction);
+              * baseline_transfer: no simulation: carry each garment vertex with its nearest
+                proxy point (offset along the normal) to the target body, then push vertices
+                found inside out to the nearest surface point.
+  solvers   Jacobi vs graph-coloured Gauss-Seidel on the same garment (strain per CPU second).
+  scaling   a sheet draped on a sphere at 5k, 10k, 20k, 40k vertices (10 frames each).
+  kernels   constraint projections per second (stretch GS / Jacobi, dihedral bending) and
+            exact point-triangle tests per second at 10k vertices.
+  robot     the real-character collider: a sheet dropped onto a Fourier robot mesh
+            (non-manifold, 176 components, 1.5k duplicate faces).
+  garmentcode  a GarmentCode box mesh (flat pre-simulation panels) on the proxy body.
+
+Times: wall (perf_counter) and CPU (process_time) seconds; on a shared machine CPU is the
+number to compare.
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/cloth.py [--quick]
+Writes bench/results/cloth.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import trimesh  # noqa: E402
+
+import sdk.body as sb  # noqa: E402
+from sdk import metrics  # noqa: E402
+from sdk.solve.cloth import ClothOptions, simulate  # noqa: E402
+from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project  # noqa: E402
+from sdk.solve.cloth.constraints import BendSet, StretchSet  # noqa: E402
+from sdk.solve.cloth.scenes import grid_sheet, icosphere  # noqa: E402
+from sdk.solve.cloth.topology import bending_stencils, unique_edges  # noqa: E402
+from sdk.solve.register.geom import vertex_normals  # noqa: E402
+from sdk.solve.register.synthetic import make_character, make_garment  # noqa: E402
+from sdk.solve.transition import BodySequence, make_transition  # noqa: E402
+
+EXTERNAL = ROOT.parent / "shared" / "data" / "external"
+if not EXTERNAL.exists():
+    EXTERNAL = Path("/work/shared/data/external")
+
+
+class Clock:
+    def __enter__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *a):
+        self.wall = time.perf_counter() - self.w
+        self.cpu = time.process_time() - self.c
+
+
+def quality(x, rest, faces, body_v, body_f):
+    e, _ = unique_edges(faces)
+    s = metrics.strain_stats(x, rest, e)
+    return dict(interpenetration=metrics.interpenetration_ratio(x, body_v, body_f),
+                mean_abs_strain=s["mean_abs"], p95_abs_strain=s["p95_abs"],
+                max_stretch=s["max_stretch"])
+
+
+# ----------------------------------------------------------------------------- baselines
+def baseline_pbd(x0, faces, rest, seq: BodySequence, iters=10, thickness=0.004, fps=30.0):
+    """Plain PBD: one step per frame, Jacobi stretch, push-out to the nearest body vertex."""
+    from scipy.spatial import cKDTree
+    N = len(x0)
+    e, _ = unique_edges(faces)
+    L = np.linalg.norm(rest[e[:, 0]] - rest[e[:, 1]], axis=1)
+    st = StretchSet(e, L, np.zeros(len(e)), np.zeros(len(e)), N, "jacobi", 1.0)
+    st.prepare(np.ones(N))
+    x, v, dt = x0.copy(), np.zeros_like(x0), 1.0 / fps
+    for k in range(seq.n_frames):
+        B = seq.vertices[k]
+        n = vertex_normals(B, seq.faces)
+        tree = cKDTree(B)
+        xp = x + (v + np.array([0, -9.81, 0]) * dt) * dt
+        for _ in range(iters):
+            st.begin_substep()
+            st.project(xp, dt * dt)
+        _, i = tree.query(xp)
+        d = np.einsum("ij,ij->i", xp - B[i], n[i])
+        pen = d < thickness
+        xp[pen] += n[i[pen]] * (thickness - d[pen])[:, None]
+        v = (xp - x) / dt
+        x = xp
+    return x
+
+
+def baseline_transfer(x0, seq: BodySequence, sample_spacing=0.02):
+    """No simulation: carry every vertex with its nearest proxy point (normal offset kept) to
+    the last body, then push out vertices that ended inside."""
+    topo = SurfaceTopology(seq.faces, seq.vertices[0], sample_spacing)
+    f0 = SurfaceFrame(topo, seq.vertices[0])
+    cand, _ = f0.candidates(x0, 6, 12)
+    pr = project(x0, cand, topo, f0.vertices, f0.normals)
+    n0 = np.einsum("mk,mkj->mj", pr.bary, f0.normals[topo.faces[pr.face]])
+    off = np.einsum("ij,ij->i", x0 - pr.closest, n0)
+    f1 = SurfaceFrame(topo, seq.vertices[-1])
+    fv = topo.faces[pr.face]
+    p1 = np.einsum("mk,mkj->mj", pr.bary, f1.vertices[fv])
+    n1 = np.einsum("mk,mkj->mj", pr.bary, f1.normals[fv])
+    n1 /= np.linalg.norm(n1, axis=1)[:, None]
+    x = p1 + off[:, None] * n1
+    cand, _ = f1.candidates(x, 6, 12)
+    q = project(x, cand, topo, f1.vertices, f1.normals)
+    ins = q.dist < 0.004
+    x[ins] = q.closest[ins] + q.normal[ins] * 0.004
+    return x
+
+
+# ----------------------------------------------------------------------------- sections
+def garment_case(quick):
+    body = sb.load_default_body()
+    g = make_garment(body, seed=0, kind="longsleeve")
+    v, f = trimesh.remesh.subdivide(g.vertices, g.faces)
+    ch = make_character(body, seed=1, pose_amount=0.2, beta_std=0.4, scale_range=(0.95, 1.05),
+                        stylise="big_head")
+    seq = make_transition(body, g.params, ch.params, 30, 10)
+    return body, g, v, f, ch, seq
+
+
+def bench_garment(quick):
+    body, g, v, f, ch, seq = garment_case(quick)
+    target, bf = seq.vertices[-1], body.faces
+    out = dict(n_vertices=int(len(v)), n_faces=int(len(f)), n_frames=seq.n_frames,
+               body_vertices=int(body.V), body_faces=int(len(bf)))
+    rest_s = v * seq.scale
+    rows = {}
+    with Clock() as c:
+        r = simulate(v, f, v, seq, ClothOptions(resize="auto"))
+    rows["ours_gauss_seidel"] = dict(wall_s=c.wall, cpu_s=c.cpu, **quality(r.vertices, rest_s, f, target, bf),
+                                     timings={k: round(x, 3) for k, x in r.timings.items()},
+                                     substeps=int(r.stats["substeps"].sum()),
+                                     projections_per_s=r.info["projections_per_s"],
+                                     options=dict(substeps=20, stretch_iterations=4, bend_every=2))
+    with Clock() as c:
+        xb = baseline_pbd(v, f, rest_s, seq)
+    rows["baseline_pbd_1step_10iter_vertex_pushout"] = dict(wall_s=c.wall, cpu_s=c.cpu,
+                                                            **quality(xb, rest_s, f, target, bf))
+    with Clock() as c:
+        xt = baseline_transfer(v, seq)
+    rows["baseline_transfer_nearest_point"] = dict(wall_s=c.wall, cpu_s=c.cpu,
+                                                   **quality(xt, rest_s, f, target, bf))
+    out["rows"] = rows
+    out["initial_interpenetration"] = metrics.interpenetration_ratio(v, seq.vertices[0], bf)
+    return out, (body, g, v, f, seq)
+
+
+def bench_solvers(ctx, quick):
+    body, g, v, f, seq = ctx
+    rest_s = v * seq.scale
+    rows = {}
+    configs = {"jacobi_relax1.5_sub20_it4": dict(method="jacobi"),
+               "gauss_seidel_sub20_it2": dict(stretch_iterations=2),
+               "gauss_seidel_sub40_it1": dict(substeps=40, stretch_iterations=1, bend_every=1)}
+    if quick:
+        configs = {"jacobi_relax1.5_sub20_it4": dict(method="jacobi")}
+    for name, kw in configs.items():
+        with Clock() as c:
+            r = simulate(v, f, v, seq, ClothOptions(resize="auto", **kw))
+        rows[name] = dict(wall_s=c.wall, cpu_s=c.cpu,
+                          **quality(r.vertices, rest_s, f, seq.vertices[-1], body.faces))
+    return rows
+
+
+def bench_scaling(quick):
+    sv, sf = icosphere(4, 0.3)
+    rows = {}
+    sizes = (71, 100, 141, 200) if not quick else (71, 100)
+    for n in sizes:
+        v, f = grid_sheet(n, 1.0, y=0.31)
+        body = BodySequence.static(sv, sf, 10)
+        with Clock() as c:
+            r = simulate(v, f, v, body, ClothOptions())
+        rows[str(n * n)] = dict(wall_s=c.wall, cpu_s=c.cpu, cpu_per_frame_s=c.cpu / 10,
+                                cpu_per_substep_ms=1e3 * c.cpu / r.stats["substeps"].sum(),
+                                timings={k: round(x, 3) for k, x in r.timings.items()},
+                                penetrations=int(r.stats["penetrations"][-1]))
+    return rows
+
+
+def bench_kernels():
+    v, f = grid_sheet(100, 1.0)
+    N = len(v)
+    e, _ = unique_edges(f)
+    st_idx, _ = bending_stencils(f)
+    L = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    x = v + np.random.default_rng(0).normal(scale=1e-3, size=v.shape)
+    w = np.ones(N)
+    out = {}
+    for m in ("jacobi", "gauss_seidel"):
+        S = StretchSet(e, L, np.full(len(e), 1e-8), np.full(len(e), 1e-6), N, m)
+        S.prepare(w)
+        xx = x.copy()
+        with Clock() as c:
+            for _ in range(50):
+                S.project(xx, 1e-5)
+        out[f"stretch_{m}"] = dict(constraints=len(e), per_pass_ms=1e3 * c.cpu / 50,
+                                   projections_per_s=len(e) * 50 / c.cpu)
+    B = BendSet(st_idx, np.zeros(len(st_idx)), np.full(len(st_idx), 1e-3), N)
+    B.prepare(w)
+    with Clock() as c:
+        for _ in range(20):
+            B.project(xx, 1e-5)
+    out["bend_dihedral_jacobi"] = dict(constraints=len(st_idx), per_pass_ms=1e3 * c.cpu / 20,
+                                       projections_per_s=len(st_idx) * 20 / c.cpu)
+    sv, sf = icosphere(5, 0.3)
+    topo = SurfaceTopology(sf, sv, 0.02)
+    fr = SurfaceFrame(topo, sv)
+    p = v + [0, 0.31, 0]
+    with Clock() as c:
+        cand, _ = fr.candidates(p, 6, 12)
+    out["kd_candidates_10k"] = dict(ms=1e3 * c.cpu)
+    with Clock() as c:
+        for _ in range(10):
+            project(p, cand, topo, fr.vertices, fr.normals, fr.vertices_T)
+    out["point_triangle_tests"] = dict(per_s=len(p) * 6 * 10 / c.cpu)
+    with Clock() as c:
+        SurfaceFrame(topo, sv)
+    out["surface_frame_build_20k_faces"] = dict(ms=1e3 * c.cpu)
+    return out
+
+
+def bench_robot(quick):
+    path = EXTERNAL / "bodies" / "fourier_gr2_arm_raised_knees_bent.obj"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    m = trimesh.load(path, process=False)
+    cv, cf = np.asarray(m.vertices), np.asarray(m.faces)
+    # a 60 x 60 cm sheet dropped from above the shoulders: it lands on head, shoulders and
+    # the raised arm.  The proxy is a tiny far-away sphere: the robot is the collider of
+    # every frame (character_frames = all).
+    top = cv[:, 1].max()
+    v, f = grid_sheet(61, 0.6, y=top - 0.25, center=(float(np.median(cv[:, 0])), 0.0))
+    far_v, far_f = icosphere(1, 0.05, (0, -5, 0))
+    T = 30 if not quick else 12
+    seq = BodySequence(np.repeat(far_v[None], T, 0), far_f, character_vertices=cv,
+                       character_faces=cf, character_frames=T)
+    inside0 = metrics.interpenetration_ratio(v, cv, cf)
+    with Clock() as c:
+        r = simulate(v, f, v, seq, ClothOptions())
+    return dict(robot=path.name, robot_vertices=int(len(cv)), robot_faces=int(len(cf)),
+                sheet_vertices=int(len(v)), frames=T, wall_s=c.wall, cpu_s=c.cpu,
+                sdf_build_s=r.timings["character_sdf"], initial_inside=inside0,
+                final_interpenetration=metrics.interpenetration_ratio(r.vertices, cv, cf),
+                solver_penetrations=int(r.stats["penetrations"][-1]),
+                duplicates_removed=int(r.info["character_duplicate_faces_removed"]),
+                mean_abs_strain=float(r.stats["mean_abs_strain"][-1]),
+                lowest_point_y=float(r.vertices[:, 1].min()))
+
+
+def pattern_rest_triangles(verts, faces, panels_txt):
+    """Per-face rest triangles of a GarmentCode box mesh: every face is moved back into the
+    plane of its panel (the box mesh merges seam vertices at the midpoint between the two
+    panels, so faces beside a seam span the 20-45 cm gap in 3D but not in the pattern)."""
+    lines = Path(panels_txt).read_text().split()
+    names = sorted({p for ln in lines for p in ln.split(",")})
+    idx = {n: i for i, n in enumerate(names)}
+    member = np.zeros((len(verts), len(names)), bool)
+    for i, ln in enumerate(lines):
+        member[i, [idx[p] for p in ln.split(",")]] = True
+    common = member[faces].all(axis=1)                       # (F,P) panels shared by all 3
+    fpanel = np.where(common.any(1), np.argmax(common, 1), np.argmax(member[faces].sum(1), 1))
+    only = member.sum(1) == 1
+    tri = verts[faces].copy()
+    for p in range(len(names)):                              # loop over panels (a handful)
+        inner = verts[only & member[:, p]]
+        c = inner.mean(0)
+        n = np.linalg.svd(inner - c, full_matrices=False)[2][2]
+        sel = fpanel == p
+        t = tri[sel]
+        tri[sel] = t - np.einsum("fkj,j->fk", t - c, n)[..., None] * n
+    return tri, fpanel, names
+
+
+def bench_garmentcode(quick):
+    path = EXTERNAL / "garments" / "sample_shirt_longsleeve.obj"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    m = trimesh.load(path, process=False)
+    gv, gf = np.asarray(m.vertices), np.asarray(m.faces)
+    body = sb.load_default_body()
+    # the proxy in its rest A-pose, scaled to the pattern's 1.88 m measurement body and stood
+    # on the floor, centred between the front (z = 0.25) and back (z = -0.2) panels
+    out0 = body.forward(np.zeros((body.J, 3)), np.zeros(body.B))
+    bv = out0.vertices * (1.88 / body.height)
+    bv[:, 1] -= bv[:, 1].min()
+    bv[:, 2] -= 0.5 * (bv[:, 2].max() + bv[:, 2].min()) - 0.025
+    T = 60 if not quick else 15
+    seq = BodySequence.static(bv, body.faces, T)
+    e, _ = unique_edges(gf)
+    L = np.linalg.norm(gv[e[:, 0]] - gv[e[:, 1]], axis=1)
+    res = dict(garment=path.name, vertices=int(len(gv)), faces=int(len(gf)), frames=T,
+               box_mesh_edge_length_p50_p99_max=[float(np.median(L)), float(np.percentile(L, 99)),
+                                                 float(L.max())],
+               initial_inside=metrics.interpenetration_ratio(gv, bv, body.faces))
+    rt, fpanel, names = pattern_rest_triangles(gv, gf, str(path).replace(".obj", "_vertex_panels.txt"))
+    Lp = np.linalg.norm(np.roll(rt, -1, 1) - rt, axis=2)
+    res["pattern_edge_length_p50_p99_max"] = [float(np.median(Lp)), float(np.percentile(Lp, 99)),
+                                              float(Lp.max())]
+    for name, kw in (("rest_is_box_mesh", {}), ("rest_from_panels", dict(rest_triangles=rt))):
+        with Clock() as c:
+            r = simulate(gv, gf, gv, seq, ClothOptions(), face_piece=fpanel, piece_names=names, **kw)
+        x = r.vertices
+        res[name] = dict(wall_s=c.wall, cpu_s=c.cpu,
+                         final_interpenetration=metrics.interpenetration_ratio(x, bv, body.faces),
+                         solver_mean_abs_strain=float(r.stats["mean_abs_strain"][-1]),
+                         solver_max_strain=float(r.stats["max_strain"][-1]),
+                         max_speed_last=float(r.stats["max_speed"][-1]),
+                         y_range_before=[float(gv[:, 1].min()), float(gv[:, 1].max())],
+                         y_range_after=[float(x[:, 1].min()), float(x[:, 1].max())],
+                         z_range_after=[float(x[:, 2].min()), float(x[:, 2].max())])
+        np.savez_compressed(ROOT / "bench" / "results" / f"cloth_garmentcode_{name}.npz",
+                            garment=x.astype(np.float32), faces=gf, body=bv.astype(np.float32),
+                            body_faces=body.faces)
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="smaller scaling/solver sections")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "cloth.json"))
+    a = ap.parse_args()
+    res = dict(machine=dict(python=platform.python_version(), numpy=np.__version__,
+                            cpu_count=os.cpu_count(), load_avg=os.getloadavg()))
+    t0 = time.perf_counter()
+    res["garment"], ctx = bench_garment(a.quick)
+    res["solvers"] = bench_solvers(ctx, a.quick)
+    res["scaling"] = bench_scaling(a.quick)
+    res["kernels"] = bench_kernels()
+    res["robot"] = bench_robot(a.quick)
+    res["garmentcode"] = bench_garmentcode(a.quick)
+    res["total_wall_s"] = time.perf_counter() - t0
+    res["machine"]["load_avg_end"] = os.getloadavg()
+
+    g = res["garment"]
+    print(f"\n10k garment, {g['n_vertices']} vertices, {g['n_frames']} frames "
+          f"(initial interpenetration {g['initial_interpenetration']:.4f})")
+    print(f"{'method':44s} {'wall s':>7s} {'cpu s':>7s} {'interpen':>9s} {'|strain|':>9s} {'p95':>7s}")
+    for k, r in {**g["rows"], **res["solvers"]}.items():
+        print(f"{k:44s} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['interpenetration']:9.4f} "
+              f"{r['mean_abs_strain']:9.4f} {r['p95_abs_strain']:7.3f}")
+    print(f"projections/s inside the solver: {g['rows']['ours_gauss_seidel']['projections_per_s']:.3g}")
+    print("\nscaling (sheet on sphere, 10 frames, default options)")
+    print(f"{'vertices':>9s} {'cpu s':>7s} {'cpu/frame s':>12s} {'ms/substep':>11s}")
+    for n, r in res["scaling"].items():
+        print(f"{n:>9s} {r['cpu_s']:7.1f} {r['cpu_per_frame_s']:12.3f} {r['cpu_per_substep_ms']:11.1f}")
+    print("\nkernels (10k-vertex grid)")
+    for k, r in res["kernels"].items():
+        print(f"  {k:32s} " + ", ".join(f"{a}={b:.3g}" for a, b in r.items()))
+    print("\nrobot collider:", json.dumps(res["robot"], indent=None))
+    print("\ngarmentcode box mesh:", json.dumps(res["garmentcode"], indent=None))
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(res, indent=2, default=float))
+    print(f"\nwrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
