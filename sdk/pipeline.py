@@ -162,6 +162,10 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
     cloth = cache.run("cloth", clkey, stages.ClothResult,
                       lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog))
+    if "seam_repair" in cloth.info:
+        r = cloth.info["seam_repair"]
+        log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
+                            f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition")
     log.timings_s["total"] = time.perf_counter() - t_all
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]

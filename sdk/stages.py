@@ -92,25 +92,44 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
     return fit_to_character(body, vertices, faces, corr.char_index, corr.face_id, corr.bary, corr.weight)
 
 
+SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
+
+
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
           body, opts, progress) -> "ClothResult":
     """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
-    and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``)."""
+    and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``).
+
+    Box meshes (flat panels joined by seam slivers, e.g. GarmentCode) get repaired rest
+    triangles and SEW_FRAMES static frames on the fitted proxy first, so their seams close
+    around the body before it starts to move.
+    """
     from .solve.cloth import ClothOptions, simulate
-    from .solve.transition import make_transition
+    from .solve.cloth.rest import repair_box_mesh_rest
+    from .solve.transition import BodySequence, make_transition
 
     seq = make_transition(body, gfit.params(), cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
                           character_vertices=character.vertices, character_faces=character.faces,
                           character_frames=opts.character_frames)
+    F = outfit["faces"]
+    repair = repair_box_mesh_rest(outfit["vertices"], F)
+    if repair.rest_triangles is not None:
+        pre = np.repeat(seq.vertices[:1], SEW_FRAMES, axis=0)
+        seq = BodySequence(np.concatenate([pre, seq.vertices]), seq.faces, seq.scale,
+                           np.concatenate([np.zeros(SEW_FRAMES), seq.alpha]), seq.character_vertices,
+                           seq.character_faces, seq.character_frames)
     piece_mat = {}
     for gi, g in enumerate(garments):
         for pname in g.piece_names:
             piece_mat[f"{g.mesh.name}:{pname}"] = g.materials.get(pname, materials[gi])
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size)
-    F = outfit["faces"]
-    return simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
-                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                    piece_names=outfit["piece_names"])
+    res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
+                   face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
+                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
+    if repair.rest_triangles is not None:
+        res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
+                                   "sew_frames": SEW_FRAMES}
+    return res
 
 
 def dressing_metrics(verts: list, garments: list, character, cloth) -> dict:
