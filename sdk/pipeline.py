@@ -170,6 +170,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
     metrics = stages.dressing_metrics(verts, garments, character, cloth)
+    metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
+    metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
     return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
                        state={"garment_corr": gcorr, "garment_fit": gfit, "body_corr": bcorr,
                               "character_fit": cfit, "cloth": cloth, "body": body,

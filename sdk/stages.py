@@ -70,7 +70,24 @@ def garment_correspondence(vertices, faces, body, method: str = "auto") -> Garme
     return GarmentCorrespondence(face_id=f, bary=b, confidence=np.ones(len(f)), method=why)
 
 
+# Height-normalised Chamfer distance of the proxy+D fit above which the character is not
+# treated as a humanoid (good fits: ~1e-4, the paper's 1.19e-4; a cube or a quadruped: >1e-2).
+NOT_HUMANOID_CHAMFER = 3e-3
+
+
+def check_upright(vertices) -> None:
+    """Raise NotHumanoidError for a character lying down or far wider than tall."""
+    from .errors import NotHumanoidError
+
+    ext = np.ptp(np.asarray(vertices), axis=0)
+    if ext[1] < 0.5 * max(ext[0], ext[2]):
+        raise NotHumanoidError(
+            f"character is {ext[1]:.2f} m tall but {max(ext[0], ext[2]):.2f} m wide: it does not look like an "
+            "upright humanoid (y-up, standing). Pass up='z' for z-up files, or rotate it upright.")
+
+
 def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
+    check_upright(vertices)
     if method == "auto" and os.path.exists(BODY_MODEL):
         from .correspond.body_to_proxy import body_to_proxy
 
@@ -89,7 +106,21 @@ def fit_garment(vertices, faces, corr: GarmentCorrespondence, body) -> ProxyFit:
 
 
 def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
-    return fit_to_character(body, vertices, faces, corr.char_index, corr.face_id, corr.bary, corr.weight)
+    """Proxy+D fit; raises NotHumanoidError when even the best fit stays far from the character."""
+    from .errors import NotHumanoidError
+    from .metrics import chamfer_distance
+
+    if (np.asarray(corr.weight) > 0).sum() < 50:
+        raise NotHumanoidError(f"only {(np.asarray(corr.weight) > 0).sum()} reliable body correspondences: "
+                               "the character does not look like a humanoid to the body network")
+    fit = fit_to_character(body, vertices, faces, corr.char_index, corr.face_id, corr.bary, corr.weight)
+    h = float(np.ptp(np.asarray(vertices)[:, 1]))
+    cd = chamfer_distance(fit.vertices(body), vertices) / h ** 2
+    fit.stats["chamfer_height_norm"] = float(cd)
+    if not np.isfinite(cd) or cd > NOT_HUMANOID_CHAMFER:
+        raise NotHumanoidError(f"the proxy body cannot be fitted to this character (height-normalised Chamfer "
+                               f"{cd:.2e} > {NOT_HUMANOID_CHAMFER:.0e}): it does not look like a humanoid")
+    return fit
 
 
 SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
