@@ -234,6 +234,19 @@ def test_resize_scales_rest_shape():
     assert ext[0] > 1.15 and ext[1] < 1.08
 
 
+def test_rest_triangles_pattern_rest():
+    # a sewing-pattern style rest: per-face triangles 10 % smaller than the placed mesh (and
+    # flat): the sheet contracts to them; the wrong-size rest_verts are ignored for lengths
+    v, f = grid_sheet(8, 0.3, y=0.5)
+    body = BodySequence.static(*icosphere(1, 0.05, (0, -5, 0)), 30)
+    r = simulate(v, f, v * 3.0, body, ClothOptions(**FAST, gravity=(0, 0, 0), damping=5.0),
+                 rest_triangles=(v * 0.9)[f])
+    assert abs(np.mean(_strain(r.vertices, v, f)) + 0.1) < 0.01
+    assert np.ptp(r.vertices[:, 1]) < 1e-6          # flat rest: it stays flat
+    with pytest.raises(InvalidMeshError, match="rest_triangles"):
+        simulate(v, f, v, body, ClothOptions(), rest_triangles=v[f][:3])
+
+
 def test_character_mesh_collider_for_last_frames():
     # proxy: a sphere.  character: another tessellation of it plus a box part sticking 2 cm
     # out at the top (interpenetrating components, some faces duplicated with flipped

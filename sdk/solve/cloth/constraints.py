@@ -13,7 +13,7 @@ Compliances are XPBD compliances (inverse stiffness) per constraint; the time-st
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp

@@ -38,7 +38,6 @@ from .topology import (bending_stencils, face_areas, face_pieces,
                        nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
                        vertex_from_faces)
 
-SCHEMA_VERSION = 1
 _EPS = 1e-12
 
 
@@ -215,34 +214,25 @@ class ClothResult:
     """
     vertices: np.ndarray
     faces: np.ndarray
-    frames: np.ndarray | None
     stats: dict
     timings: dict
     info: dict
+    frames: np.ndarray | None = None
 
-    def save(self, path) -> None:
-        """One .npz with the arrays and a JSON header (``header_json``)."""
-        arrays = {"vertices": self.vertices, "faces": self.faces}
-        if self.frames is not None:
-            arrays["frames"] = self.frames
-        for k, v in self.stats.items():
-            arrays[f"stat_{k}"] = np.asarray(v)
-        header = dict(kind="ClothResult", schema_version=SCHEMA_VERSION,
-                      sdk_version=_sdk_version(), timings=self.timings, info=self.info)
-        np.savez_compressed(path, header_json=np.array(json.dumps(header)), **arrays)
+    def __post_init__(self):
+        # after a load the per-frame stats come back from the JSON header as lists
+        self.stats = {k: np.asarray(v) for k, v in self.stats.items()}
+
+    def save(self, path) -> str:
+        """One .npz (arrays) + JSON header (stats, timings, info; schema and SDK versions,
+        input/option hashes as the cache key) via :func:`sdk.results.save_result`."""
+        from ...results import save_result
+        return save_result(self, str(path), key=self.info.get("cache_key"))
 
     @classmethod
     def load(cls, path) -> "ClothResult":
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(str(z["header_json"]))
-            if header.get("kind") != "ClothResult":
-                raise OptionsError(f"{path}: not a ClothResult file")
-            if header.get("schema_version") != SCHEMA_VERSION:
-                raise OptionsError(f"{path}: ClothResult schema_version "
-                                   f"{header.get('schema_version')} != {SCHEMA_VERSION}")
-            stats = {k[5:]: z[k] for k in z.files if k.startswith("stat_")}
-            return cls(z["vertices"], z["faces"], z["frames"] if "frames" in z else None,
-                       stats, header["timings"], header["info"])
+        from ...results import load_result
+        return load_result(cls, str(path))
 
     def with_positions(self, mesh):
         """A copy of ``mesh`` (a dataclass such as sdk.mesh.Mesh, or a trimesh.Trimesh) whose
@@ -256,14 +246,6 @@ class ClothResult:
         out = mesh.copy()
         out.vertices = self.vertices.copy()
         return out
-
-
-def _sdk_version() -> str:
-    try:
-        from ... import __version__
-        return __version__
-    except Exception:  # pragma: no cover
-        return "unknown"
 
 
 def _digest(*arrays) -> str:
@@ -689,11 +671,13 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 character_duplicate_faces_removed=(int(char_topo.n_duplicates_removed)
                                                    if char_topo is not None else 0),
                 options=opts.to_dict(),
-                inputs=dict(garment=_digest(x0, faces_in), rest=_digest(rest_in),
+                inputs=dict(garment=_digest(x0, faces_in), rest=_digest(rest_in, rest_triangles),
                             body=body_sequence.digest(),
                             options=hashlib.sha256(json.dumps(opts.to_dict(), sort_keys=True,
                                                               default=str).encode()).hexdigest()[:16]))
-    return ClothResult(x, faces_in.copy(), frames, stats, tm, info)
+    info["cache_key"] = _digest(np.frombuffer(json.dumps(info["inputs"], sort_keys=True).encode(),
+                                              np.uint8))
+    return ClothResult(x, faces_in.copy(), stats, tm, info, frames)
 
 
 _FAR = 0.1        # m: KD search bound; points without a sample this close get their single
