@@ -290,7 +290,7 @@ def test_synthetic_shirt_moves_to_new_proxy_body():
     body = sb.load_default_body()
     g = make_garment(body, seed=0, kind="shirt")
     ch = make_character(body, seed=1, pose_amount=0.2, beta_std=0.4, scale_range=(0.95, 1.05),
-                        stylise="big_head")
+                        stylise="long_arms")
     seq = make_transition(body, g.params, ch.params, 30, 10)
     r = simulate(g.vertices, g.faces, g.vertices, seq, ClothOptions(resize="auto"))
     target = body.forward(**{k: ch.params[k] for k in ("pose", "betas", "transl", "displacement",
