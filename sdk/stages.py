@@ -92,7 +92,9 @@ def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorr
         from .correspond.body_to_proxy import body_to_proxy
 
         bc = body_to_proxy(vertices, faces, body)
-        w = bc.confidence * bc.valid
+        # the noise filter's rejects keep a quarter weight: on corrupted synthetic cases hard
+        # rejection lost more good pairs than it removed bad ones (bench/register.py)
+        w = bc.confidence * np.where(bc.valid, 1.0, 0.25)
         return BodyCorrespondence(char_index=np.arange(len(w)), face_id=bc.face_id, bary=bc.bary, weight=w,
                                   method="network", info={"n_views": bc.n_views, "kept": float(bc.valid.mean()),
                                                           "model": bc.model, "timings": bc.timings})

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SLIVER_FACTOR = 6.0   # an edge this many times the median edge length is a seam bridge
+SLIVER_FACTOR = 12.0  # seam bridges of box meshes are ~23x the median edge; garment slivers < 10x
 
 
 @dataclass
