@@ -34,6 +34,7 @@ class DressOptions:
     cache_dir: stage cache folder (None disables caching). quiet: no progress output.
     correspondence: "auto" (the networks; a missing model file falls back to nearest-point
     projection, named in the result's fallbacks) or "nearest" (force that baseline).
+    quality: cloth solver effort, "draft" (about half the work), "standard", "high".
     """
 
     size: object = None

@@ -127,6 +127,11 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
 
 SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
 
+# solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
+QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
+           "standard": dict(),
+           "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
+
 
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
           body, opts, progress) -> "ClothResult":
@@ -155,7 +160,8 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     for gi, g in enumerate(garments):
         for pname in g.piece_names:
             piece_mat[f"{g.mesh.name}:{pname}"] = g.materials.get(pname, materials[gi])
-    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size)
+    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size,
+                         **QUALITY[opts.quality])
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
