@@ -158,15 +158,16 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
 
     materials = [g.material if opts.material is None else opts.material for g in garments]
     clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
-                        {"size": opts.size, "materials": materials, "frames": opts.frames,
+                        {"cloth_stage": 2, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
     cloth = cache.run("cloth", clkey, stages.ClothResult,
-                      lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog))
+                      lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog, gcorr))
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
-                            f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition")
+                            f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition"
+                            + (" (arms raised: the garment covers no arm)" if r.get("arms_raised") else ""))
     log.timings_s["total"] = time.perf_counter() - t_all
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]

@@ -133,8 +133,45 @@ QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
            "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
 
 
+ARM_PARTS = (16, 17, 18, 19, 20, 21, 22, 23)
+
+
+def arm_coverage(corr: GarmentCorrespondence, body) -> float:
+    """Share of garment vertices whose proxy point lies on an arm (shoulder joint and below)."""
+    part = np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
+    return float(np.isin(part, ARM_PARTS).mean())
+
+
+def sewing_pose(body, params: dict) -> dict:
+    """The fitted inside-garment pose with both upper arms raised to horizontal.
+
+    Used only to sew box-mesh garments that cover no arm (shorts, skirts, sleeveless dresses):
+    their flat panels are as wide as the pattern, so A-posed arms start inside them and the
+    sewn waistband would close around the hands.
+    """
+    from scipy.spatial.transform import Rotation
+
+    pose = np.array(params["pose"], dtype=np.float64)
+    out = body.forward(pose, params["betas"], params["transl"])
+    J, T = out.joints, out.transforms
+    left = Rotation.from_rotvec(pose[0]).apply([1.0, 0.0, 0.0])
+    left[1] = 0.0
+    left /= max(np.linalg.norm(left), 1e-9)
+    for sh, el, side in ((16, 18, 1.0), (17, 19, -1.0)):
+        u = J[el] - J[sh]
+        u /= max(np.linalg.norm(u), 1e-9)
+        t = side * left
+        axis = np.cross(u, t)
+        ang = np.arctan2(np.linalg.norm(axis), float(u @ t))
+        dR = Rotation.from_rotvec(axis / max(np.linalg.norm(axis), 1e-12) * ang).as_matrix()
+        Gp = T[body.parents[sh]][:3, :3]
+        R = Gp.T @ dR @ Gp @ Rotation.from_rotvec(pose[sh]).as_matrix()
+        pose[sh] = Rotation.from_matrix(R).as_rotvec()
+    return dict(params, pose=pose)
+
+
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
-          body, opts, progress) -> "ClothResult":
+          body, opts, progress, gcorr: GarmentCorrespondence | None = None) -> "ClothResult":
     """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
     and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``).
 
@@ -146,11 +183,15 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence, make_transition
 
-    seq = make_transition(body, gfit.params(), cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
-                          character_vertices=character.vertices, character_faces=character.faces,
-                          character_frames=opts.character_frames)
     F = outfit["faces"]
     repair = repair_box_mesh_rest(outfit["vertices"], F)
+    start = gfit.params()
+    raised = repair.rest_triangles is not None and gcorr is not None and arm_coverage(gcorr, body) < 0.02
+    if raised:
+        start = sewing_pose(body, start)
+    seq = make_transition(body, start, cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
+                          character_vertices=character.vertices, character_faces=character.faces,
+                          character_frames=opts.character_frames)
     if repair.rest_triangles is not None:
         pre = np.repeat(seq.vertices[:1], SEW_FRAMES, axis=0)
         seq = BodySequence(np.concatenate([pre, seq.vertices]), seq.faces, seq.scale,
@@ -167,7 +208,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
     if repair.rest_triangles is not None:
         res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
-                                   "sew_frames": SEW_FRAMES}
+                                   "sew_frames": SEW_FRAMES, "arms_raised": bool(raised)}
     return res
 
 
