@@ -10,7 +10,8 @@ import os
 
 from .errors import OptionsError
 
-SCHEMA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "schemas")
+# a link to the repo's schemas/ in a checkout, a copy of it in a wheel
+SCHEMA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_schemas")
 
 
 def load_schema(name: str) -> dict:

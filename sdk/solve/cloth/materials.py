@@ -14,7 +14,9 @@ from pathlib import Path
 
 from ...errors import OptionsError
 
-SCHEMA_DIR = Path(__file__).resolve().parents[3] / "schemas"
+from ...schemas import SCHEMA_DIR as _DIR
+
+SCHEMA_DIR = Path(_DIR)
 MATERIALS_PATH = SCHEMA_DIR / "materials.json"
 MATERIALS_SCHEMA_PATH = SCHEMA_DIR / "materials.schema.json"
 
