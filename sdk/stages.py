@@ -120,8 +120,9 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
     cd = chamfer_distance(fit.vertices(body), vertices) / h ** 2
     fit.stats["chamfer_height_norm"] = float(cd)
     if not np.isfinite(cd) or cd > NOT_HUMANOID_CHAMFER:
+        why = "" if corr.method == "network" else f" (correspondences came from the {corr.method})"
         raise NotHumanoidError(f"the proxy body cannot be fitted to this character (height-normalised Chamfer "
-                               f"{cd:.2e} > {NOT_HUMANOID_CHAMFER:.0e}): it does not look like a humanoid")
+                               f"{cd:.2e} > {NOT_HUMANOID_CHAMFER:.0e}): it does not look like a humanoid{why}")
     return fit
 
 
