@@ -3,7 +3,7 @@
     OMP_NUM_THREADS=1 PYTHONPATH=. /work/main/.venv-train/bin/python export/export_body_corr.py \
         --ckpt runs/body_corr/best.pt --out sdk/models/body_corr.onnx
 
-The model takes ``input`` (B,5,H,W) float32 (sdk.render.netinput.body_net_input; B any, H and W
+The model takes ``input`` (B,8,H,W) float32 (sdk.render.netinput.body_net_input; B any, H and W
 multiples of 16) and returns ``coord`` (B,3,H,W), ``side`` (B,1,H,W), ``part`` (B,25,H,W).
 EMA weights are exported. Parity: max |onnxruntime - torch| over all outputs must be <= 1e-4.
 """
@@ -43,12 +43,13 @@ def load_net(ckpt: str | None, widths=(16, 32, 64, 128, 192)):
 def export(net, out: Path, metadata: dict | None = None):
     import onnx
 
-    x = torch.zeros(2, 5, 128, 128)
-    b, h16, w16 = torch.export.Dim("batch"), torch.export.Dim("h16", min=1, max=64), torch.export.Dim("w16", min=1, max=64)
-    prog = torch.onnx.export(net, (x,), dynamo=True, input_names=["input"], output_names=list(OUTPUTS),
-                             dynamic_shapes={"x": {0: b, 2: 16 * h16, 3: 16 * w16}}, opset_version=18,
-                             external_data=False, verbose=False)
-    prog.save(str(out), external_data=False)
+    # The legacy TorchScript exporter: same graph and parity as dynamo=True here, but ~40x faster
+    # to export on this CPU (1 s vs 40 s), which keeps the parity test cheap. It writes one file.
+    x = torch.zeros(2, 8, 128, 128)
+    axes = {"input": {0: "batch", 2: "height", 3: "width"}}
+    axes.update({o: {0: "batch", 2: "height", 3: "width"} for o in OUTPUTS})
+    torch.onnx.export(net, (x,), str(out), dynamo=False, input_names=["input"], output_names=list(OUTPUTS),
+                      dynamic_axes=axes, opset_version=17)
     model = onnx.load(str(out))
     for k, v in (metadata or {}).items():
         p = model.metadata_props.add()
@@ -59,7 +60,7 @@ def export(net, out: Path, metadata: dict | None = None):
 
 
 def parity(net, onnx_path: Path, inputs: np.ndarray) -> float:
-    """max |ORT - torch| over all outputs for inputs (B,5,H,W) float32."""
+    """max |ORT - torch| over all outputs for inputs (B,8,H,W) float32."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
@@ -92,7 +93,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     net, widths, meta = load_net(a.ckpt)
-    md = {"producer": "export/export_body_corr.py", "widths": list(widths), "input_channels": "mask,depth,nx,ny,nz",
+    md = {"producer": "export/export_body_corr.py", "widths": list(widths), "input_channels": "mask,depth,nx,ny,nz,left_x,left_y,left_z",
           "outputs": "coord(|x|,y,z)/height, side logit (x>0), part logits (24 sided SMPL parts + bg)",
           "train_step": meta.get("step", 0), "train_resolution": 128}
     if a.metrics:

@@ -20,8 +20,7 @@ import numpy as np
 from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
 from ..geometry import SurfaceIndex
 from ..render import Renderer, fit_rig
-from ..render.cameras import Cameras
-from ..render.netinput import body_net_input
+from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
 from ..results import hash_arrays, load_result, save_result
 from .noise_filter import noise_filter
@@ -41,7 +40,10 @@ _MIRROR_PART[_LEFT], _MIRROR_PART[_RIGHT] = _RIGHT, _LEFT
 class BodyCorrOptions:
     """size: render resolution (multiple of 16); n_azimuth x elevations_deg views, framed
     tightly (orthographic); filter_iters: noise filter iterations (0 disables it);
-    part_constrained: snap each vertex to the proxy surface of its predicted part only."""
+    part_constrained: snap each vertex to the proxy surface of its predicted part only;
+    facing_hint: tell the network the SDK's convention (the character faces +z, so its left is
+    world +x); the network was trained with facing errors up to 35 degrees and also without the
+    hint (False), which is the fallback for characters that may face anywhere."""
 
     size: int = 128
     n_azimuth: int = 8
@@ -49,6 +51,7 @@ class BodyCorrOptions:
     filter_iters: int = 4
     part_constrained: bool = False
     model_path: str | None = None
+    facing_hint: bool = True
 
 
 @dataclass
@@ -108,7 +111,7 @@ class BodyCorrModel:
             self.hash = hash_arrays(np.frombuffer(fh.read(), np.uint8))
 
     def __call__(self, x: np.ndarray, batch: int = 8):
-        """x (n,5,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""
+        """x (n,8,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""
         outs = [self.session.run(["coord", "side", "part"], {"input": x[a:a + batch].astype(np.float32)})
                 for a in range(0, len(x), batch)]
         return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
@@ -135,13 +138,6 @@ def _check_character(vertices, faces):
         raise NotHumanoidError(f"character: extent (x, y, z) = {np.round(ext, 3).tolist()} m is not upright "
                                "(y must be the up axis; load it through sdk.io)")
     return v, f.astype(np.int64)
-
-
-def predict_pixels(model: BodyCorrModel, renderer: Renderer, vertices, faces, cams: Cameras, size: int):
-    """Render and run the network: (render, coord (n,H,W,3), side logit (n,H,W), part logits (n,H,W,25))."""
-    g = renderer.render(vertices, faces, cams, size)
-    coord, side, part = model(body_net_input(g, cams))
-    return g, coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
 
 
 def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
@@ -181,7 +177,8 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
         g = renderer.render(v, f, cams, opt.size)
         tm["render"] = time.perf_counter() - t
         t = time.perf_counter()
-        coord, side, part = model(body_net_input(g, cams))
+        x = body_net_input(g, cams, WORLD_LEFT if opt.facing_hint else None)
+        coord, side, part = model(x)
         coord, side, part = coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
         tm["network"] = time.perf_counter() - t
     finally:

@@ -1,6 +1,7 @@
 """CorrPredNet: per-pixel canonical proxy coordinate, side and sided part from depth + normals.
 
-Input  (B,5,H,W): mask, relative depth, camera-space normal (sdk.render.netinput.body_net_input);
+Input  (B,8,H,W): mask, relative depth, camera-space normal, facing hint (the character's left
+direction in camera space, constant planes; zero = no hint) -- sdk.render.netinput.body_net_input;
 H and W multiples of 16.
 Outputs:
   coord (B,3,H,W): mirror-invariant canonical coordinate (|x|, y, z) / proxy height. Left and
@@ -78,7 +79,7 @@ class GlobalContext(nn.Module):
 
 
 class BodyCorrNet(nn.Module):
-    def __init__(self, widths=(16, 32, 64, 128, 192), in_ch=5):
+    def __init__(self, widths=(16, 32, 64, 128, 192), in_ch=8):
         super().__init__()
         w = widths
         # full resolution is the expensive part on CPU: one conv in, one conv out

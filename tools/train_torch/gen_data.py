@@ -7,6 +7,7 @@ pick shards up while this runs) with, for n views of size H x W:
     normal  (n,H,W,3) i8  camera-space normal x 127, 0 on background
     canon   (n,H,W,3) f16 canonical proxy coordinate / proxy height
     part    (n,H,W) u8    sided SMPL-24 part, 255 on background
+    left    (n,3) f32     the character's true left direction in camera space (facing hint)
     family  (n,) u8       index into synth.FAMILIES
     body_seed (n,) i64    the seed make_body() got
 
@@ -36,14 +37,14 @@ from sdk.render import Renderer  # noqa: E402
 
 
 def make_shard(renderer, body, seed: int, shard: int, n_bodies: int, views: int, size: int, split: str):
-    out = {k: [] for k in ("depth", "normal", "canon", "part", "family", "body_seed")}
+    out = {k: [] for k in ("depth", "normal", "canon", "part", "left", "family", "body_seed")}
     for i in range(n_bodies):
         bseed = seed * 1_000_000 + shard * n_bodies + i
         fam = None if split == "train" else synth.FAMILIES[(shard * n_bodies + i) % len(synth.FAMILIES)]
         sb = synth.make_body(body, bseed, fam)
         rng = np.random.default_rng(bseed + 7919)
         d = synth.render_training_views(renderer, sb, rng, views, size, body.height)
-        for k in ("depth", "normal", "canon", "part"):
+        for k in ("depth", "normal", "canon", "part", "left"):
             out[k].append(d[k])
         out["family"].append(np.full(views, synth.FAMILIES.index(sb.family), np.uint8))
         out["body_seed"].append(np.full(views, bseed, np.int64))

@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from sdk.render import fit_rig
 from sdk.render.cameras import Cameras
-from sdk.render.netinput import relative_depth
+from sdk.render.netinput import left_in_cameras, relative_depth
 
 # SMPL-24 layout (sdk.body joint order)
 JOINTS = ('pelvis', 'left_hip', 'right_hip', 'spine1', 'left_knee', 'right_knee', 'spine2',
@@ -602,7 +602,10 @@ def render_training_views(renderer, sb: SynthBody, rng, n_views: int, size: int,
     can, prt = pixel_labels(g, sb.faces, sb.canonical, sb.part, height)
     dn = relative_depth(g, cams)
     nrm = np.where(g.mask[..., None], g.normals, 0.0)
+    # the character's true left (its root rotation applied to +x) in each camera
+    left = left_in_cameras(cams, Rotation.from_rotvec(sb.info["root"]).apply([1.0, 0.0, 0.0]))
     return {
+        "left": left.astype(np.float32),
         "depth": dn.astype(np.float16),
         "normal": np.clip(np.rint(nrm * 127), -127, 127).astype(np.int8),
         "canon": can.astype(np.float16),

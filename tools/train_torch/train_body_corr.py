@@ -36,33 +36,62 @@ from body_corr_net import BG, N_PARTS, BodyCorrNet  # noqa: E402
 from synth import FAMILIES, HELD_OUT_FAMILIES, MIRROR_PART  # noqa: E402
 
 SIDE_MARGIN = 0.015     # |x| / height below which the side is not supervised (mid-plane)
+HINT_ERR_DEG = 35.0     # facing-hint error range in training (characters face +z only roughly)
 _MIRROR25 = np.r_[MIRROR_PART, BG]
 
 
 def load_shard(path):
+    path = Path(path)
     with np.load(path) as z:
         d = {k: z[k] for k in ("depth", "normal", "canon", "part", "family")}
+        d["left"] = z["left"] if "left" in z.files else np.load(path.with_suffix(".left.npy"))
     d["part"] = np.where(d["part"] == 255, BG, d["part"]).astype(np.uint8)
     return d
 
 
-def to_batch(views: dict, idx: np.ndarray, rng: np.random.Generator | None):
-    """Network input (B,5,H,W) and targets from shard arrays; rng enables augmentation."""
+def _rot_y(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack([c * v[:, 0] + s * v[:, 2], v[:, 1], -s * v[:, 0] + c * v[:, 2]], 1)
+
+
+def hint_error(n: int, rng: np.random.Generator, max_deg: float = HINT_ERR_DEG):
+    """Facing errors (radians) for n views: characters face +z only roughly."""
+    return np.radians(rng.uniform(-max_deg, max_deg, n))
+
+
+def to_batch(views: dict, idx: np.ndarray, rng: np.random.Generator | None, hint_ang=None,
+             hint_drop: float = 0.0):
+    """Network input (B,8,H,W) and targets from shard arrays; rng enables augmentation.
+
+    The facing hint is the true left axis turned about the camera's y axis by the facing error
+    ``hint_ang`` (B,) (random within +-HINT_ERR_DEG when augmenting), and zeroed with
+    probability ``hint_drop`` (the no-hint case)."""
     depth = views["depth"][idx].astype(np.float32)
     nrm = views["normal"][idx].astype(np.float32) / 127.0
     canon = views["canon"][idx].astype(np.float32)
     part = views["part"][idx].astype(np.int64)
+    left = views["left"][idx].astype(np.float64)
     if rng is not None:
         flip = rng.random(len(idx)) < 0.5
         depth[flip] = depth[flip, :, ::-1]
         nrm[flip] = nrm[flip, :, ::-1] * np.array([-1.0, 1.0, 1.0], np.float32)
         canon[flip] = canon[flip, :, ::-1] * np.array([-1.0, 1.0, 1.0], np.float32)
         part[flip] = _MIRROR25[part[flip, :, ::-1]]
+        # mirrored scene, mirrored labels: the new left is -S(l) = (lx, -ly, -lz)
+        left[flip] = left[flip] * np.array([1.0, -1.0, -1.0])
+        if hint_ang is None:
+            hint_ang = hint_error(len(idx), rng)
+    if hint_ang is not None:
+        left = _rot_y(left, np.asarray(hint_ang))
+    if hint_drop > 0 and rng is not None:
+        left[rng.random(len(idx)) < hint_drop] = 0.0
     fg = part != BG
     if rng is not None:
         nrm = nrm + rng.normal(0, 0.02, nrm.shape).astype(np.float32) * fg[..., None]
         depth = depth + rng.normal(0, 0.005, depth.shape).astype(np.float32) * fg
-    x = np.concatenate([fg[:, None].astype(np.float32), depth[:, None], nrm.transpose(0, 3, 1, 2)], 1)
+    b, h, w = depth.shape
+    hint = np.broadcast_to(left.astype(np.float32)[:, :, None, None], (b, 3, h, w))
+    x = np.concatenate([fg[:, None].astype(np.float32), depth[:, None], nrm.transpose(0, 3, 1, 2), hint], 1)
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a))  # noqa: E731
     return (t(x).to(memory_format=torch.channels_last), t(canon.transpose(0, 3, 1, 2)), t(part), t(fg))
 
@@ -87,13 +116,18 @@ def final_coord(coord, side):
 
 
 @torch.no_grad()
-def evaluate(net, val: dict, batch=32):
+def evaluate(net, val: dict, batch=32, hint=True):
+    """Per-family pixel metrics; the hint gets a fixed facing error within +-30 degrees
+    (seeded), or is zeroed when ``hint`` is False."""
     net.eval()
     fam_all = val["family"]
+    ang = hint_error(len(fam_all), np.random.default_rng(123), 30.0)
     acc = {f: np.zeros(6) for f in range(len(FAMILIES))}
     for a in range(0, len(fam_all), batch):
         idx = np.arange(a, min(a + batch, len(fam_all)))
-        x, canon, part, fg = to_batch(val, idx, None)
+        x, canon, part, fg = to_batch(val, idx, None, hint_ang=ang[idx])
+        if not hint:
+            x[:, 5:] = 0.0
         coord, side, logits = net(x)
         pred = final_coord(coord, side)
         err = (pred - canon).norm(dim=1)
@@ -198,13 +232,14 @@ def main(argv=None):
     ap.add_argument("--w-side", type=float, default=1.0)
     ap.add_argument("--w-part", type=float, default=0.5)
     ap.add_argument("--w-coord", type=float, default=5.0)
+    ap.add_argument("--hint-drop", type=float, default=0.15, help="probability of training without the facing hint")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     run = Path(a.run)
     run.mkdir(parents=True, exist_ok=True)
     widths = tuple(int(w) for w in a.widths.split(","))
     torch.manual_seed(a.seed)
-    net = BodyCorrNet(widths).to(memory_format=torch.channels_last)
+    net = BodyCorrNet(widths, in_ch=8).to(memory_format=torch.channels_last)
     ema = copy.deepcopy(net)
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=1e-4)
     warm = 300
@@ -244,7 +279,7 @@ def main(argv=None):
     run_loss = np.zeros(3)
     while step < a.steps:
         views, idx = pool.sample(rng, a.batch)
-        x, canon, part, fg = to_batch(views, idx, rng)
+        x, canon, part, fg = to_batch(views, idx, rng, hint_drop=a.hint_drop)
         for g in opt.param_groups:
             g["lr"] = lr_at(step)
         out = net(x)
@@ -278,6 +313,8 @@ def main(argv=None):
         if want_val:
             t0 = time.time()
             res = evaluate(ema, val)
+            res_nohint = evaluate(ema, {k: v[::4] for k, v in val.items()}, hint=False)
+            res["no_hint_train_families_mean"] = res_nohint["train_families_mean"]
             score = res["train_families_mean"]["px_err"]
             rec = {"step": step, "val": res, "val_seconds": time.time() - t0}
             print(json.dumps(rec), flush=True)
