@@ -198,7 +198,7 @@ def main(argv=None):
     m = trimesh.Trimesh(sb.vertices, sb.faces, process=False).subdivide()
     rm = synth.RigMesh(m.vertices, m.faces, np.zeros((len(m.vertices), 24)), np.zeros((24, 3)),
                        m.vertices, np.zeros(len(m.vertices), np.uint8))
-    cell = 0.0112
+    cell = 0.006
     rm2 = synth.vertex_cluster(rm, cell)
     t20 = []
     for _ in range(3):

@@ -114,7 +114,7 @@ def _representatives(v: np.ndarray, target: int) -> np.ndarray:
 
 def noise_filter(vertices: np.ndarray, faces: np.ndarray, targets: np.ndarray,
                  valid: np.ndarray | None = None, max_iters: int = 4, sigma: float = 0.5,
-                 floor: float = 1e-10, exact_max_vertices: int = 3000,
+                 floor: float = 1e-10, exact_max_vertices: int = 1500,
                  sampled_from_k: int = 9) -> NoiseFilterResult:
     """Filter correspondences vertices[i] -> targets[i] (both (N,3); faces (F,3) of the character).
 
