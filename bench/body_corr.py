@@ -37,6 +37,7 @@ import synth  # noqa: E402  (torch-free generator of the synthetic bodies)
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.body_to_proxy import (LR_PAIRS, BodyCorrModel, BodyCorrOptions,  # noqa: E402
                                           body_to_proxy)
+from sdk.correspond.noise_filter import noise_filter  # noqa: E402
 from sdk.geometry import SurfaceIndex  # noqa: E402
 from sdk.metrics import GeodesicOracle  # noqa: E402
 from sdk.render import Renderer, fit_rig  # noqa: E402
@@ -117,7 +118,16 @@ def robot_report(res, layout):
 
 
 def part_preview(renderer, v, f, part, size=320):
-    pal = np.random.default_rng(7).uniform(0.15, 0.95, (24, 3))
+    # left parts warm, right parts cool, central parts grey/yellow: swaps are easy to spot
+    pal = np.zeros((24, 3))
+    central = {0: (0.55, 0.55, 0.55), 3: (0.7, 0.7, 0.65), 6: (0.8, 0.8, 0.7), 9: (0.9, 0.9, 0.75),
+               12: (0.95, 0.85, 0.4), 15: (1.0, 0.95, 0.55)}
+    for p, c in central.items():
+        pal[p] = c
+    warm = np.linspace([1.0, 0.15, 0.1], [0.95, 0.75, 0.2], 9)
+    cool = np.linspace([0.1, 0.25, 1.0], [0.2, 0.85, 0.75], 9)
+    for k, (l, r) in enumerate(LR_PAIRS):
+        pal[l], pal[r] = warm[k], cool[k]
     fp = part[f[:, 0]]
     meshes = [(v, f[fp == p], pal[p]) for p in range(24) if (fp == p).any()]
     cams = fit_rig(v, 4, (10.0,), margin=1.02)
@@ -143,7 +153,7 @@ def main(argv=None):
     opts = BodyCorrOptions(model_path=a.model)
     rng = np.random.default_rng(0)
     per_body = []
-    agg = {k: {p: [0, 0] for p in SIDED} for k in ("before", "after", "bbox", "icp")}
+    agg = {k: {p: [0, 0] for p in SIDED} for k in ("before", "after", "after_rel", "bbox", "icp")}
     for i in range(a.n):
         fam = synth.FAMILIES[i % len(synth.FAMILIES)]
         pf = synth.POSE_FAMILIES[i % len(synth.POSE_FAMILIES)]
@@ -152,6 +162,10 @@ def main(argv=None):
         t = time.perf_counter()
         res = body_to_proxy(sb.vertices, sb.faces, body, opts, model=model, renderer=renderer)
         dt = time.perf_counter() - t
+        # the scale-free filter variant (not the paper's) on the same matches, for comparison
+        t = time.perf_counter()
+        rel = noise_filter(sb.vertices, sb.faces, res.canonical, valid=res.seen, relative=True).valid
+        dt_rel = time.perf_counter() - t
         e = np.linalg.norm(res.canonical - gt, axis=1) / h
         q_bb = bbox_baseline(sb.vertices, canon, index)
         q_icp = bbox_baseline(sb.vertices, canon, index, icp_iters=15)
@@ -159,13 +173,16 @@ def main(argv=None):
         rec = {"i": i, "family": fam, "pose": pf, "V": int(len(sb.vertices)), "seconds": dt,
                "timings": res.timings, "seen": float(res.seen.mean()), "kept": float(res.valid.mean()),
                "mee_before": float(e.mean()), "mee_after": float(e[res.valid].mean()) if res.valid.any() else float("nan"),
+               "mee_after_rel": float(e[rel].mean()) if rel.any() else float("nan"), "kept_rel": float(rel.mean()),
+               "filter_rel_seconds": dt_rel,
                "mge_before": mge(oracle, res.canonical, gt, h, rng),
                "mge_after": mge(oracle, res.canonical[res.valid], gt[res.valid], h, rng),
+               "mge_after_rel": mge(oracle, res.canonical[rel], gt[rel], h, rng),
                "mee_bbox": float((np.linalg.norm(q_bb - gt, axis=1) / h).mean()),
                "mee_icp": float((np.linalg.norm(q_icp - gt, axis=1) / h).mean()),
                "mge_bbox": mge(oracle, q_bb, gt, h, rng), "mge_icp": mge(oracle, q_icp, gt, h, rng)}
         for k, pred, m in (("before", res.canonical, allm), ("after", res.canonical, res.valid),
-                           ("bbox", q_bb, allm), ("icp", q_icp, allm)):
+                           ("after_rel", res.canonical, rel), ("bbox", q_bb, allm), ("icp", q_icp, allm)):
             st = side_stats(pred, gt, sb.part, h, m)
             n_, s_ = sum(x[0] for x in st.values()), sum(x[1] for x in st.values())
             rec[f"swap_{k}"] = s_ / max(n_, 1)
@@ -174,12 +191,14 @@ def main(argv=None):
                 agg[k][p][1] += ss
         per_body.append(rec)
         print(f"{i:3d} {fam:12s} {pf:7s} V={rec['V']:6d} {dt:5.2f}s  MEE {rec['mee_before']:.3f} -> "
-              f"{rec['mee_after']:.3f} (kept {rec['kept']:.2f})  swap {rec['swap_before']:.3f} -> "
-              f"{rec['swap_after']:.3f}  | bbox {rec['mee_bbox']:.3f} icp {rec['mee_icp']:.3f}", flush=True)
+              f"{rec['mee_after']:.3f} (kept {rec['kept']:.2f}) / rel {rec['mee_after_rel']:.3f} (kept "
+              f"{rec['kept_rel']:.2f})  swap {rec['swap_before']:.3f} -> {rec['swap_after']:.3f} / "
+              f"{rec['swap_after_rel']:.3f} | bbox {rec['mee_bbox']:.3f} icp {rec['mee_icp']:.3f}", flush=True)
 
     def mean(key, rows):
         return float(np.nanmean([r[key] for r in rows]))
     keys = ["mee_before", "mee_after", "mge_before", "mge_after", "kept", "swap_before", "swap_after",
+            "mee_after_rel", "mge_after_rel", "kept_rel", "swap_after_rel",
             "mee_bbox", "mee_icp", "mge_bbox", "mge_icp", "swap_bbox", "swap_icp", "seconds"]
     summary = {"all": {k: mean(k, per_body) for k in keys}}
     for fam in synth.FAMILIES:
@@ -228,16 +247,21 @@ def main(argv=None):
 
     print()
     print(f"held-out bodies: {a.n}; model {model.path} ({model.hash}); views {per_body[0]['timings']}")
-    hdr = f"{'subset':18s} {'MEE before':>10s} {'MEE after':>9s} {'kept':>5s} {'MGE bef':>7s} {'MGE aft':>7s} " \
-          f"{'swap bef':>8s} {'swap aft':>8s} | {'bbox MEE':>8s} {'ICP MEE':>8s} {'bbox swap':>9s} {'s/char':>6s}"
+    print("after = the paper's filter; rel = its scale-free variant (noise_filter(relative=True))")
+    hdr = f"{'subset':18s} {'MEE bef':>7s} {'aft':>6s} {'rel':>6s} {'kept':>5s} {'krel':>5s} {'MGE bef':>7s} " \
+          f"{'aft':>6s} {'rel':>6s} {'swap bef':>8s} {'aft':>6s} {'rel':>6s} | {'bbox MEE':>8s} {'ICP MEE':>7s} " \
+          f"{'bbox MGE':>8s} {'ICP MGE':>7s} {'bbox swp':>8s} {'ICP swp':>7s} {'s/char':>6s}"
     print(hdr)
     for k, s in summary.items():
-        print(f"{k:18s} {s['mee_before']:10.4f} {s['mee_after']:9.4f} {s['kept']:5.2f} {s['mge_before']:7.4f} "
-              f"{s['mge_after']:7.4f} {s['swap_before']:8.4f} {s['swap_after']:8.4f} | {s['mee_bbox']:8.4f} "
-              f"{s['mee_icp']:8.4f} {s['swap_bbox']:9.4f} {s['seconds']:6.2f}")
+        print(f"{k:18s} {s['mee_before']:7.4f} {s['mee_after']:6.4f} {s['mee_after_rel']:6.4f} {s['kept']:5.2f} "
+              f"{s['kept_rel']:5.2f} {s['mge_before']:7.4f} {s['mge_after']:6.4f} {s['mge_after_rel']:6.4f} "
+              f"{s['swap_before']:8.4f} {s['swap_after']:6.4f} {s['swap_after_rel']:6.4f} | {s['mee_bbox']:8.4f} "
+              f"{s['mee_icp']:7.4f} {s['mge_bbox']:8.4f} {s['mge_icp']:7.4f} {s['swap_bbox']:8.4f} "
+              f"{s['swap_icp']:7.4f} {s['seconds']:6.2f}")
     print("pooled swap rate (vertices):", {k: round(v, 4) for k, v in pooled.items()})
-    print("swap rate per part (after filter):", {k: (round(v, 3) if v is not None else None)
-                                                for k, v in per_part["after"].items()})
+    for k in ("before", "after", "after_rel"):
+        print(f"swap rate per part ({k}):", {p: (round(v, 3) if v is not None else None)
+                                              for p, v in per_part[k].items()})
     print(f"20k-vertex character: V={timing20k['V']} median {timing20k['median_s']:.2f} s  {timing20k['stages_last_run']}")
     for name, r in robots.items():
         print(f"robot {name}: V={r['V']} {r['seconds']:.2f}s kept {r['kept']:.2f} part plausible "

@@ -43,15 +43,19 @@ class BodyCorrOptions:
     part_constrained: snap each vertex to the proxy surface of its predicted part only;
     facing_hint: tell the network the SDK's convention (the character faces +z, so its left is
     world +x); the network was trained with facing errors up to 35 degrees and also without the
-    hint (False), which is the fallback for characters that may face anywhere."""
+    hint (False), which is the fallback for characters that may face anywhere;
+    side_vote: one side per limb segment (see limb_side_vote); filter_relative: the noise
+    filter's scale-free energy variant (noise_filter(relative=True), not in the paper)."""
 
     size: int = 128
     n_azimuth: int = 8
-    elevations_deg: tuple = (-10.0, 20.0, 50.0)
+    elevations_deg: tuple = (0.0, 35.0)
     filter_iters: int = 4
     part_constrained: bool = False
     model_path: str | None = None
     facing_hint: bool = True
+    side_vote: bool = True
+    filter_relative: bool = False
 
 
 @dataclass
@@ -158,6 +162,38 @@ def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
     return filled[:, :3], filled[:, 3], filled[:, 4:4 + N_PARTS], np.where(seen, spread, 1.0), seen
 
 
+def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weight: np.ndarray,
+                   agree: float = 0.7) -> np.ndarray:
+    """One side per limb segment: side probabilities (N,) after voting.
+
+    Vertices predicted on a sided part form segments: connected components of the mesh graph
+    restricted to edges whose ends share the same part up to side (a forearm, left or right).
+    A segment whose weighted side vote is at least ``agree`` one way takes that side entirely
+    (a limb does not change sides half-way); mixed segments (e.g. two touching hands) are left
+    per vertex. Central parts are not touched.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(part)
+    uns = np.where(np.isin(part, _RIGHT), _MIRROR_PART[part], part)
+    sided = np.isin(part, _LEFT) | np.isin(part, _RIGHT)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keep = sided[e[:, 0]] & sided[e[:, 1]] & (uns[e[:, 0]] == uns[e[:, 1]])
+    e = e[keep]
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    w = np.where(sided, weight, 0.0)
+    wl = np.bincount(comp, weights=w * side_p, minlength=comp.max() + 1)
+    wt = np.bincount(comp, weights=w, minlength=comp.max() + 1)
+    frac = np.where(wt > 0, wl / np.maximum(wt, 1e-12), 0.5)
+    out = side_p.copy()
+    left, right = frac >= agree, frac <= 1.0 - agree
+    out[sided & left[comp]] = np.maximum(side_p[sided & left[comp]], 0.999)
+    out[sided & right[comp]] = np.minimum(side_p[sided & right[comp]], 0.001)
+    return out
+
+
 def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCorrOptions | None = None,
                   model: BodyCorrModel | None = None, renderer: Renderer | None = None) -> BodyCorrespondence:
     """Correspondence of every character vertex (N,3) m to the proxy ``body`` (sdk.body model)."""
@@ -190,9 +226,15 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     tm["unproject"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    sgn = np.where(side_p >= 0.5, 1.0, -1.0)
-    pred = np.c_[np.abs(c_abs[:, 0]) * sgn, c_abs[:, 1:]] * body.height
     part_id = part_lp.argmax(1).astype(np.uint8)
+    side_raw = side_p
+    if opt.side_vote:
+        side_p = limb_side_vote(f, part_id, side_p, np.where(seen, 1.0, 0.1))
+    sgn = np.where(side_p >= 0.5, 1.0, -1.0)
+    # a sided part takes the decided side
+    flip = (np.isin(part_id, _LEFT) & (sgn < 0)) | (np.isin(part_id, _RIGHT) & (sgn > 0))
+    part_id = np.where(flip, _MIRROR_PART[part_id], part_id).astype(np.uint8)
+    pred = np.c_[np.abs(c_abs[:, 0]) * sgn, c_abs[:, 1:]] * body.height
     canon = np.asarray(body.canonical, np.float64)
     bfaces = np.asarray(body.faces, np.int64)
     if opt.part_constrained:
@@ -214,7 +256,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     tm["match"] = time.perf_counter() - t
 
     # confidence: certain side, certain part, views agreeing, prediction near the proxy surface
-    side_cert = np.abs(2.0 * side_p - 1.0)
+    side_cert = np.abs(2.0 * side_raw - 1.0)
     part_cert = np.exp(part_lp.max(1))
     h = body.height
     conf = side_cert * part_cert * np.exp(-spread / 0.03) * np.exp(-dist / (0.03 * h))
@@ -222,7 +264,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
 
     t = time.perf_counter()
     if opt.filter_iters > 0 and seen.sum() >= 4:
-        nf = noise_filter(v, f, matched, valid=seen, max_iters=opt.filter_iters)
+        nf = noise_filter(v, f, matched, valid=seen, max_iters=opt.filter_iters, relative=opt.filter_relative)
         valid, energy, kept = nf.valid, nf.energy, nf.kept_per_iteration
     else:
         valid, energy, kept = seen.copy(), np.zeros(len(v)), []

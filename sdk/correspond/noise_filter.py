@@ -72,7 +72,7 @@ def _unit_height(x: np.ndarray) -> np.ndarray:
 
 
 def rigidity_energy(reach: sp.csr_matrix, rows: np.ndarray, v: np.ndarray, t: np.ndarray,
-                    valid: np.ndarray) -> np.ndarray:
+                    valid: np.ndarray, relative: bool = False) -> np.ndarray:
     """E_i for the vertices ``rows`` (R,) over their valid neighbours; reach (R,N) from
     kring_rows (self included: its p = q = 0 adds nothing); v, t (N,3). Returns (R,)."""
     D = reach @ sp.diags(valid.astype(np.float64))
@@ -95,7 +95,10 @@ def rigidity_energy(reach: sp.csr_matrix, rows: np.ndarray, v: np.ndarray, t: np
     V_[:, :, 2] *= d[:, None]
     R = V_ @ np.transpose(U, (0, 2, 1))
     tr = np.einsum("nij,nji->n", R, H)
-    return np.maximum(pp + qq - 2 * tr, 0.0)
+    e = np.maximum(pp + qq - 2 * tr, 0.0)
+    if relative:  # residual relative to the neighbourhood's own spread (not in the paper)
+        e = e / np.maximum(pp + qq, 1e-12)
+    return e
 
 
 def _representatives(v: np.ndarray, target: int) -> np.ndarray:
@@ -115,7 +118,7 @@ def _representatives(v: np.ndarray, target: int) -> np.ndarray:
 def noise_filter(vertices: np.ndarray, faces: np.ndarray, targets: np.ndarray,
                  valid: np.ndarray | None = None, max_iters: int = 4, sigma: float = 0.5,
                  floor: float = 1e-10, exact_max_vertices: int = 1500,
-                 sampled_from_k: int = 9) -> NoiseFilterResult:
+                 sampled_from_k: int = 9, relative: bool = False) -> NoiseFilterResult:
     """Filter correspondences vertices[i] -> targets[i] (both (N,3); faces (F,3) of the character).
 
     valid: (N,) initial set (default all). ``floor``: energies at or below it (unit-height
@@ -128,6 +131,10 @@ def noise_filter(vertices: np.ndarray, faces: np.ndarray, targets: np.ndarray,
     as neighbours only a spatially uniform subset of about ``exact_max_vertices`` vertices (one
     per voxel); membership is still the exact graph distance <= K (rings grown from the subset),
     and every vertex is still a centre with its own rotation and energy.
+
+    ``relative=True`` (not in the paper, off by default) divides E_i by Σ_j (|p_j|² + |q_j|²):
+    the paper's E_i grows with the physical size of the K-ring, so on meshes with uneven vertex
+    density (dense face and hands, coarse limbs) it drops coarse regions first.
     """
     v = np.asarray(vertices, np.float64)
     t = np.asarray(targets, np.float64)
@@ -160,7 +167,7 @@ def noise_filter(vertices: np.ndarray, faces: np.ndarray, targets: np.ndarray,
             # centre i's neighbours: representatives within distance k (the graph is undirected)
             sel = sp.csr_matrix((np.ones(len(reps)), (np.arange(len(reps)), reps)), shape=(len(reps), n))
             D = (rep_reach.T.tocsr()[rows] @ sel).tocsr()
-        E = rigidity_energy(D, rows, vn, tn, cur)
+        E = rigidity_energy(D, rows, vn, tn, cur, relative)
         if len(E) == 0:
             break
         drop = (E > E.mean() + sigma * E.std()) & (E > floor)
