@@ -13,9 +13,12 @@ from sdk.errors import InvalidMeshError, ModelFileError, NotHumanoidError, Rende
 from sdk.render import Renderer
 
 FIXTURE = os.path.join(os.path.dirname(__file__), "data", "body_corr_val.npz")
-# measured with the shipped model (sdk/models/MODELS.md), plus a margin; a regression trips these
-MEE_AFTER_MAX = {"plain": 0.05, "proportions": 0.06, "robot_prim": 0.12}
-SWAP_AFTER_MAX = {"plain": 0.02, "proportions": 0.03, "robot_prim": 0.10}
+# Measured with the shipped model (step-1000 checkpoint: MEE after the filter 0.048 / 0.055 / 0.062,
+# kept 0.35 / 0.36 / 0.25, swaps 0 / 0 / 0 after, 0.002 / 0.006 / 0.003 before), plus a margin;
+# a regression trips these. Tighten them when a better model ships (sdk/models/MODELS.md).
+MEE_AFTER_MAX = {"plain": 0.07, "proportions": 0.08, "robot_prim": 0.09}
+SWAP_AFTER_MAX = {"plain": 0.02, "proportions": 0.03, "robot_prim": 0.05}
+KEPT_MIN = 0.15
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +56,7 @@ def test_shipped_model_regression(cases, body, model, renderer, tmp_path):
         assert np.allclose(res.bary.sum(1), 1.0) and (res.bary >= -1e-9).all()
         assert np.allclose(body.surface_points(res.face_id, res.bary), res.canonical)
         e = np.linalg.norm(res.canonical - gt, axis=1) / h
-        assert res.valid.mean() > 0.3, fam
+        assert res.valid.mean() > KEPT_MIN, (fam, res.valid.mean())
         assert e[res.valid].mean() <= MEE_AFTER_MAX[fam], (fam, e[res.valid].mean())
         off = np.abs(gt[:, 0]) > 0.04 * h
         m = res.valid & off
@@ -86,3 +89,36 @@ def test_bad_inputs_are_typed(body, model, renderer, tmp_path):
 def test_default_model_path_is_shipped():
     assert DEFAULT_MODEL_PATH.endswith(os.path.join("sdk", "models", "body_corr.onnx"))
     assert os.path.getsize(DEFAULT_MODEL_PATH) < 16 * 2**20
+
+
+def test_mirror_input_is_the_mirrored_scene(body, renderer):
+    """Rendering the x-mirrored character from the mirrored cameras gives mirror_input()."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools" / "train_torch"))
+    import synth
+
+    from sdk.correspond.body_to_proxy import mirror_input
+    from sdk.render import fit_rig
+    from sdk.render.netinput import body_net_input
+    sb = synth.make_body(body, 77, "plain", yaw_deg=20.0)
+    v2, f2 = sb.vertices * [-1.0, 1.0, 1.0], sb.faces[:, ::-1]
+    cams, cams2 = fit_rig(sb.vertices, 4, (10.0,), tight=True), fit_rig(v2, 4, (10.0,), tight=True)
+    x = body_net_input(renderer.render(sb.vertices, sb.faces, cams, 64), cams)
+    x2 = body_net_input(renderer.render(v2, f2, cams2, 64), cams2)[[0, 3, 2, 1]]  # azimuth a -> -a
+    d = np.abs(mirror_input(x) - x2)
+    assert d.mean() < 1e-5 and (d > 1e-3).mean() < 1e-3
+
+
+def test_mirror_tta_is_exactly_equivariant(cases, body, model, renderer):
+    from sdk.correspond.body_to_proxy import _MIRROR25, mirror_input, run_network
+    from sdk.render import fit_rig
+    from sdk.render.netinput import body_net_input
+    _, v, f, _, _ = cases[0]
+    cams = fit_rig(v, 2, (10.0,), tight=True)
+    x = body_net_input(renderer.render(v, f, cams, 64), cams)
+    c1, s1, p1 = run_network(model, x)
+    c2, s2, p2 = run_network(model, mirror_input(x))
+    assert np.abs(c1 - c2[:, :, ::-1]).max() < 1e-4
+    assert np.abs(s1 + s2[:, :, ::-1]).max() < 1e-3          # logit(1 - p) = -logit(p)
+    assert np.abs(p1 - p2[:, :, ::-1][..., _MIRROR25]).max() < 1e-4

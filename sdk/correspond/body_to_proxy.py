@@ -44,7 +44,9 @@ class BodyCorrOptions:
     facing_hint: tell the network the SDK's convention (the character faces +z, so its left is
     world +x); the network was trained with facing errors up to 35 degrees and also without the
     hint (False), which is the fallback for characters that may face anywhere;
-    side_vote: one side per limb segment (see limb_side_vote); filter_relative: the noise
+    mirror_tta: also run every view mirrored and average (run_network: the task is
+    mirror-equivariant, and this cancels the network's left/right bias); side_vote: one side
+    per limb segment (see limb_side_vote); filter_relative: the noise
     filter's scale-free energy variant (noise_filter(relative=True), not in the paper)."""
 
     size: int = 128
@@ -54,6 +56,7 @@ class BodyCorrOptions:
     part_constrained: bool = False
     model_path: str | None = None
     facing_hint: bool = True
+    mirror_tta: bool = True
     side_vote: bool = True
     filter_relative: bool = False
 
@@ -119,6 +122,33 @@ class BodyCorrModel:
         outs = [self.session.run(["coord", "side", "part"], {"input": x[a:a + batch].astype(np.float32)})
                 for a in range(0, len(x), batch)]
         return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
+
+
+_MIRROR25 = np.r_[_MIRROR_PART, N_PARTS]
+
+
+def mirror_input(x: np.ndarray) -> np.ndarray:
+    """The network input of the mirrored scene: flip columns, negate the normal's x and the
+    hint's y and z (the mirrored character's left is (lx, -ly, -lz) in camera space)."""
+    xf = x[..., ::-1].copy()
+    xf[:, 2] *= -1.0
+    xf[:, 6:8] *= -1.0
+    return xf
+
+
+def run_network(model: "BodyCorrModel", x: np.ndarray, mirror_tta: bool = True):
+    """Per-pixel outputs for inputs (n,8,H,W): coord (n,H,W,3), side logit (n,H,W), part
+    log-probabilities or logits (n,H,W,25). With ``mirror_tta`` the mirrored views' outputs are
+    mapped back (side -> 1 - p, left <-> right part channels) and averaged with the direct ones."""
+    coord, side, part = model(x)
+    if mirror_tta:
+        cf, sf, pf = model(mirror_input(x))
+        coord = 0.5 * (coord + cf[..., ::-1])
+        p = 0.5 * (1.0 / (1.0 + np.exp(-side)) + 1.0 - 1.0 / (1.0 + np.exp(-sf[..., ::-1])))
+        p = np.clip(p, 1e-6, 1 - 1e-6)
+        side = np.log(p / (1.0 - p))
+        part = 0.5 * (_log_softmax(part, 1) + _log_softmax(pf[:, _MIRROR25, :, ::-1], 1))
+    return coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
 
 
 def _log_softmax(z: np.ndarray, axis: int) -> np.ndarray:
@@ -214,8 +244,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
         tm["render"] = time.perf_counter() - t
         t = time.perf_counter()
         x = body_net_input(g, cams, WORLD_LEFT if opt.facing_hint else None)
-        coord, side, part = model(x)
-        coord, side, part = coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
+        coord, side, part = run_network(model, x, opt.mirror_tta)
         tm["network"] = time.perf_counter() - t
     finally:
         if own_r:
