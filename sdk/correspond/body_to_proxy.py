@@ -20,8 +20,7 @@ import numpy as np
 from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
 from ..geometry import SurfaceIndex
 from ..render import Renderer, fit_rig
-from ..render.cameras import Cameras
-from ..render.netinput import body_net_input
+from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
 from ..results import hash_arrays, load_result, save_result
 from .noise_filter import noise_filter
@@ -41,14 +40,25 @@ _MIRROR_PART[_LEFT], _MIRROR_PART[_RIGHT] = _RIGHT, _LEFT
 class BodyCorrOptions:
     """size: render resolution (multiple of 16); n_azimuth x elevations_deg views, framed
     tightly (orthographic); filter_iters: noise filter iterations (0 disables it);
-    part_constrained: snap each vertex to the proxy surface of its predicted part only."""
+    part_constrained: snap each vertex to the proxy surface of its predicted part only;
+    facing_hint: tell the network the SDK's convention (the character faces +z, so its left is
+    world +x); the network was trained with facing errors up to 35 degrees and also without the
+    hint (False), which is the fallback for characters that may face anywhere;
+    mirror_tta: also run every view mirrored and average (run_network: the task is
+    mirror-equivariant, and this cancels the network's left/right bias); side_vote: one side
+    per limb segment (see limb_side_vote); filter_relative: the noise
+    filter's scale-free energy variant (noise_filter(relative=True), not in the paper)."""
 
     size: int = 128
     n_azimuth: int = 8
-    elevations_deg: tuple = (-10.0, 20.0, 50.0)
+    elevations_deg: tuple = (0.0, 35.0)
     filter_iters: int = 4
     part_constrained: bool = False
     model_path: str | None = None
+    facing_hint: bool = True
+    mirror_tta: bool = True
+    side_vote: bool = True
+    filter_relative: bool = False
 
 
 @dataclass
@@ -108,10 +118,37 @@ class BodyCorrModel:
             self.hash = hash_arrays(np.frombuffer(fh.read(), np.uint8))
 
     def __call__(self, x: np.ndarray, batch: int = 8):
-        """x (n,5,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""
+        """x (n,8,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""
         outs = [self.session.run(["coord", "side", "part"], {"input": x[a:a + batch].astype(np.float32)})
                 for a in range(0, len(x), batch)]
         return tuple(np.concatenate([o[i] for o in outs]) for i in range(3))
+
+
+_MIRROR25 = np.r_[_MIRROR_PART, N_PARTS]
+
+
+def mirror_input(x: np.ndarray) -> np.ndarray:
+    """The network input of the mirrored scene: flip columns, negate the normal's x and the
+    hint's y and z (the mirrored character's left is (lx, -ly, -lz) in camera space)."""
+    xf = x[..., ::-1].copy()
+    xf[:, 2] *= -1.0
+    xf[:, 6:8] *= -1.0
+    return xf
+
+
+def run_network(model: "BodyCorrModel", x: np.ndarray, mirror_tta: bool = True):
+    """Per-pixel outputs for inputs (n,8,H,W): coord (n,H,W,3), side logit (n,H,W), part
+    log-probabilities or logits (n,H,W,25). With ``mirror_tta`` the mirrored views' outputs are
+    mapped back (side -> 1 - p, left <-> right part channels) and averaged with the direct ones."""
+    coord, side, part = model(x)
+    if mirror_tta:
+        cf, sf, pf = model(mirror_input(x))
+        coord = 0.5 * (coord + cf[..., ::-1])
+        p = 0.5 * (1.0 / (1.0 + np.exp(-side)) + 1.0 - 1.0 / (1.0 + np.exp(-sf[..., ::-1])))
+        p = np.clip(p, 1e-6, 1 - 1e-6)
+        side = np.log(p / (1.0 - p))
+        part = 0.5 * (_log_softmax(part, 1) + _log_softmax(pf[:, _MIRROR25, :, ::-1], 1))
+    return coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
 
 
 def _log_softmax(z: np.ndarray, axis: int) -> np.ndarray:
@@ -137,13 +174,6 @@ def _check_character(vertices, faces):
     return v, f.astype(np.int64)
 
 
-def predict_pixels(model: BodyCorrModel, renderer: Renderer, vertices, faces, cams: Cameras, size: int):
-    """Render and run the network: (render, coord (n,H,W,3), side logit (n,H,W), part logits (n,H,W,25))."""
-    g = renderer.render(vertices, faces, cams, size)
-    coord, side, part = model(body_net_input(g, cams))
-    return g, coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
-
-
 def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
     """View-angle-weighted vertex fusion of per-pixel outputs.
 
@@ -160,6 +190,38 @@ def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
     spread = np.sqrt(np.maximum(acc[:, -1] - (acc[:, :3] ** 2).sum(1), 0.0))
     filled = diffuse_features(acc, seen, vertices, faces) if not seen.all() else acc
     return filled[:, :3], filled[:, 3], filled[:, 4:4 + N_PARTS], np.where(seen, spread, 1.0), seen
+
+
+def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weight: np.ndarray,
+                   agree: float = 0.7) -> np.ndarray:
+    """One side per limb segment: side probabilities (N,) after voting.
+
+    Vertices predicted on a sided part form segments: connected components of the mesh graph
+    restricted to edges whose ends share the same part up to side (a forearm, left or right).
+    A segment whose weighted side vote is at least ``agree`` one way takes that side entirely
+    (a limb does not change sides half-way); mixed segments (e.g. two touching hands) are left
+    per vertex. Central parts are not touched.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(part)
+    uns = np.where(np.isin(part, _RIGHT), _MIRROR_PART[part], part)
+    sided = np.isin(part, _LEFT) | np.isin(part, _RIGHT)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keep = sided[e[:, 0]] & sided[e[:, 1]] & (uns[e[:, 0]] == uns[e[:, 1]])
+    e = e[keep]
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    w = np.where(sided, weight, 0.0)
+    wl = np.bincount(comp, weights=w * side_p, minlength=comp.max() + 1)
+    wt = np.bincount(comp, weights=w, minlength=comp.max() + 1)
+    frac = np.where(wt > 0, wl / np.maximum(wt, 1e-12), 0.5)
+    out = side_p.copy()
+    left, right = frac >= agree, frac <= 1.0 - agree
+    out[sided & left[comp]] = np.maximum(side_p[sided & left[comp]], 0.999)
+    out[sided & right[comp]] = np.minimum(side_p[sided & right[comp]], 0.001)
+    return out
 
 
 def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCorrOptions | None = None,
@@ -181,8 +243,8 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
         g = renderer.render(v, f, cams, opt.size)
         tm["render"] = time.perf_counter() - t
         t = time.perf_counter()
-        coord, side, part = model(body_net_input(g, cams))
-        coord, side, part = coord.transpose(0, 2, 3, 1), side[:, 0], part.transpose(0, 2, 3, 1)
+        x = body_net_input(g, cams, WORLD_LEFT if opt.facing_hint else None)
+        coord, side, part = run_network(model, x, opt.mirror_tta)
         tm["network"] = time.perf_counter() - t
     finally:
         if own_r:
@@ -193,9 +255,15 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     tm["unproject"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    sgn = np.where(side_p >= 0.5, 1.0, -1.0)
-    pred = np.c_[np.abs(c_abs[:, 0]) * sgn, c_abs[:, 1:]] * body.height
     part_id = part_lp.argmax(1).astype(np.uint8)
+    side_raw = side_p
+    if opt.side_vote:
+        side_p = limb_side_vote(f, part_id, side_p, np.where(seen, 1.0, 0.1))
+    sgn = np.where(side_p >= 0.5, 1.0, -1.0)
+    # a sided part takes the decided side
+    flip = (np.isin(part_id, _LEFT) & (sgn < 0)) | (np.isin(part_id, _RIGHT) & (sgn > 0))
+    part_id = np.where(flip, _MIRROR_PART[part_id], part_id).astype(np.uint8)
+    pred = np.c_[np.abs(c_abs[:, 0]) * sgn, c_abs[:, 1:]] * body.height
     canon = np.asarray(body.canonical, np.float64)
     bfaces = np.asarray(body.faces, np.int64)
     if opt.part_constrained:
@@ -217,7 +285,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     tm["match"] = time.perf_counter() - t
 
     # confidence: certain side, certain part, views agreeing, prediction near the proxy surface
-    side_cert = np.abs(2.0 * side_p - 1.0)
+    side_cert = np.abs(2.0 * side_raw - 1.0)
     part_cert = np.exp(part_lp.max(1))
     h = body.height
     conf = side_cert * part_cert * np.exp(-spread / 0.03) * np.exp(-dist / (0.03 * h))
@@ -225,7 +293,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
 
     t = time.perf_counter()
     if opt.filter_iters > 0 and seen.sum() >= 4:
-        nf = noise_filter(v, f, matched, valid=seen, max_iters=opt.filter_iters)
+        nf = noise_filter(v, f, matched, valid=seen, max_iters=opt.filter_iters, relative=opt.filter_relative)
         valid, energy, kept = nf.valid, nf.energy, nf.kept_per_iteration
     else:
         valid, energy, kept = seen.copy(), np.zeros(len(v)), []
