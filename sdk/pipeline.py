@@ -117,11 +117,13 @@ def combine_garments(garments: list) -> dict:
 
 
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
-               memory: dict | None = None) -> DressResult:
+               memory: dict | None = None, resize_from=None) -> DressResult:
     """Run (or load from the cache) every stage; see the module docstring.
 
     memory: stage results of an earlier run in this process ((stage, key) -> result), so a
     resize reuses them even without a disk cache.
+    resize_from: (cloth key, ClothResult) of an earlier drape of the same pair: the cloth stage
+    then re-settles that drape at the new size instead of re-running the transition.
     """
     from . import stages
 
@@ -161,8 +163,15 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                         {"cloth_stage": 2, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
-    cloth = cache.run("cloth", clkey, stages.ClothResult,
-                      lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog, gcorr))
+    if resize_from is None:
+        cloth = cache.run("cloth", clkey, stages.ClothResult,
+                          lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
+                                               gcorr))
+    else:
+        prev_key, prev = resize_from
+        clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
+        cloth = cache.run("cloth", clkey, stages.ClothResult,
+                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts))
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
@@ -176,7 +185,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
     return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
                        state={"garment_corr": gcorr, "garment_fit": gfit, "body_corr": bcorr,
-                              "character_fit": cfit, "cloth": cloth, "body": body,
+                              "character_fit": cfit, "cloth": cloth, "cloth_key": clkey, "body": body,
                               "memory": cache.memory, "options": opts})
 
 
@@ -213,13 +222,16 @@ def dress(garments, character, options: DressOptions | None = None, body=None) -
     return run_stages(gs, ch, options or DressOptions(), body=body)
 
 
-def resize(result: DressResult, size, options: DressOptions | None = None) -> DressResult:
+def resize(result: DressResult, size, options: DressOptions | None = None, full: bool = False) -> DressResult:
     """Re-dress ``result`` with a new garment size: only the cloth stage runs again.
 
     size: a factor (1.05 = 5 % larger rest shape), [sx, sy, sz], or "auto" (from the fitted s).
+    By default the previous drape is re-settled at the new size on the character (seconds);
+    ``full=True`` re-runs the whole transition with the new rest shape instead.
     """
     from dataclasses import replace
 
     opts = replace(options or result.state["options"], size=size)
+    warm = None if full else (result.state["cloth_key"], result.state["cloth"])
     return run_stages(result.garments, result.character, opts, body=result.state["body"],
-                      memory=result.state["memory"])
+                      memory=result.state["memory"], resize_from=warm)

@@ -198,10 +198,8 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
         seq = BodySequence(np.concatenate([pre, seq.vertices]), seq.faces, seq.scale,
                            np.concatenate([np.zeros(SEW_FRAMES), seq.alpha]), seq.character_vertices,
                            seq.character_faces, seq.character_frames)
-    piece_mat = {}
-    for gi, g in enumerate(garments):
-        for pname in g.piece_names:
-            piece_mat[f"{g.mesh.name}:{pname}"] = g.materials.get(pname, materials[gi])
+    piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
+                 for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size,
                          **QUALITY[opts.quality])
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
@@ -210,6 +208,33 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     if repair.rest_triangles is not None:
         res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
                                    "sew_frames": SEW_FRAMES, "arms_raised": bool(raised)}
+    return res
+
+
+RESIZE_FRAMES = 10  # static frames on the character to re-settle a resized garment
+
+
+def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials: list, cfit: ProxyDFit,
+                   character, body, opts) -> "ClothResult":
+    """Resize without re-running the transition: start from the previous drape (already on the
+    character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
+    frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
+    from .solve.cloth import ClothOptions, simulate
+    from .solve.cloth.rest import repair_box_mesh_rest
+    from .solve.transition import BodySequence
+
+    F = outfit["faces"]
+    repair = repair_box_mesh_rest(outfit["vertices"], F)
+    end = cfit.vertices(body)
+    seq = BodySequence(np.repeat(end[None], RESIZE_FRAMES, axis=0), body.faces, np.asarray(cfit.s),
+                       np.ones(RESIZE_FRAMES), character.vertices, character.faces, RESIZE_FRAMES)
+    piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
+                 for gi, g in enumerate(garments) for p in g.piece_names}
+    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
+    res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
+                   face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
+                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
+    res.info["resized_from_previous_drape"] = True
     return res
 
 
