@@ -43,12 +43,12 @@ import trimesh  # noqa: E402
 
 import sdk.body as sb  # noqa: E402
 from sdk import metrics  # noqa: E402
+from sdk.mesh import vertex_normals  # noqa: E402
 from sdk.solve.cloth import ClothOptions, simulate  # noqa: E402
 from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project  # noqa: E402
 from sdk.solve.cloth.constraints import BendSet, StretchSet  # noqa: E402
 from sdk.solve.cloth.scenes import grid_sheet, icosphere  # noqa: E402
 from sdk.solve.cloth.topology import bending_stencils, unique_edges  # noqa: E402
-from sdk.solve.register.geom import vertex_normals  # noqa: E402
 from sdk.solve.register.synthetic import make_character, make_garment  # noqa: E402
 from sdk.solve.transition import BodySequence, make_transition  # noqa: E402
 

@@ -11,55 +11,96 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
-    """Exact closest points of points ``p`` (M,3) to triangles (a, b, c) (M,3 each), pairwise.
+# a triangle whose squared sine of the angle at a (|ab x ac|^2 / (|ab|^2 |ac|^2)) is
+# below this is treated as the union of its edges: its plane is numerically undefined
+_FLAT = 1e-12
 
-    Returns (points (M,3), barycentrics (M,3)). Degenerate triangles fall back to their edges.
-    Region classification after Ericson, "Real-Time Collision Detection" §5.1.5, vectorised.
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def closest_point_on_triangles_soa(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Exact closest points of points ``p`` to triangles (a, b, c), pairwise, on component-major
+    (3,M) arrays (row-wise contiguous arithmetic is ~1.7x faster in NumPy than (M,3) einsum).
+
+    Returns (closest (3,M), barycentrics (3,M)).  Voronoi-region classification after Ericson,
+    "Real-Time Collision Detection" §5.1.5: every region's answer is evaluated for all elements
+    and blended with masks so that the first region that applies wins, as in the scalar
+    algorithm.  Degenerate and needle triangles (collinear or coincident corners) are exactly the
+    union of their edges, and get the nearest of their three edge points.
     """
     ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
+    d1, d2 = _dot3(ab, ap), _dot3(ac, ap)
     bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
+    d3, d4 = _dot3(ab, bp), _dot3(ac, bp)
     cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
+    d5, d6 = _dot3(ab, cp), _dot3(ac, cp)
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
-    m = len(p)
-    bary = np.zeros((m, 3))
-    done = np.zeros(m, dtype=bool)
-
-    def setb(mask, u, v, w):
-        nonlocal done
-        mask = mask & ~done
-        bary[mask, 0], bary[mask, 1], bary[mask, 2] = u[mask] if np.ndim(u) else u, \
-            v[mask] if np.ndim(v) else v, w[mask] if np.ndim(w) else w
-        done |= mask
-
-    one, zero = 1.0, 0.0
-    setb((d1 <= 0) & (d2 <= 0), one, zero, zero)
-    setb((d3 >= 0) & (d4 <= d3), zero, one, zero)
-    setb((d6 >= 0) & (d5 <= d6), zero, zero, one)
+    # d1 - d3 = |ab|², d2 - d6 = |ac|², (d4 - d3) + (d5 - d6) = |bc|²: the edge divisions below
+    # can only fail on a flat triangle, which is redone from its edges at the end
+    ab2, ac2 = d1 - d3, d2 - d6
+    e43, e56 = d4 - d3, d5 - d6
+    den = va + vb + vc                      # = |ab x ac|² (Lagrange identity)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = d1 / (d1 - d3)
-        setb((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, zero)
-        t = d2 / (d2 - d6)
-        setb((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, zero, t)
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        setb((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), zero, 1 - t, t)
-        den = va + vb + vc
         v = vb / den
         w = vc / den
-        setb(np.isfinite(v) & np.isfinite(w), 1 - v - w, v, w)
-    # anything left is a degenerate triangle: use its first vertex
-    bary[~done] = (1.0, 0.0, 0.0)
-    bary = np.nan_to_num(bary, nan=0.0)
-    q = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:3] * c
-    return q, bary
+        t_ab = d1 / ab2
+        t_ac = d2 / ac2
+        t_bc = e43 / (e43 + e56)
+    # apply regions in reverse priority so the earliest test has the last word
+    m = (va <= 0) & (e43 >= 0) & (e56 >= 0)               # edge BC
+    v = np.where(m, 1 - t_bc, v); w = np.where(m, t_bc, w)
+    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)                 # edge AC
+    v = np.where(m, 0.0, v); w = np.where(m, t_ac, w)
+    m = (d6 >= 0) & (d5 <= d6)                            # vertex C
+    v = np.where(m, 0.0, v); w = np.where(m, 1.0, w)
+    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)                 # edge AB
+    v = np.where(m, t_ab, v); w = np.where(m, 0.0, w)
+    m = (d3 >= 0) & (d4 <= d3)                            # vertex B
+    v = np.where(m, 1.0, v); w = np.where(m, 0.0, w)
+    m = (d1 <= 0) & (d2 <= 0)                             # vertex A
+    v = np.where(m, 0.0, v); w = np.where(m, 0.0, w)
+    # relative flatness test (an absolute one would flatten every millimetre-sized triangle);
+    # "not >" also catches NaN from zero-length edges
+    flat = ~(den > _FLAT * ab2 * ac2) | ~np.isfinite(v + w)
+    if np.any(flat):
+        v, w = v.copy(), w.copy()
+        v[flat], w[flat] = _closest_on_edges(p[:, flat], a[:, flat], b[:, flat], c[:, flat])
+    closest = a + ab * v + ac * w
+    return closest, np.stack([1.0 - v - w, v, w])
+
+
+def _closest_on_edges(p, a, b, c):
+    """(v, w) barycentrics of the nearest point on the three edges of (3,M) triangles."""
+    best_d2 = np.full(p.shape[1], np.inf)
+    v = np.zeros(p.shape[1]); w = np.zeros(p.shape[1])
+    # edge s -> e, point = s + t (e - s); bary (v, w) of that point for each edge
+    for edge, (s, e) in enumerate(((a, b), (b, c), (c, a))):
+        se, sp = e - s, p - s
+        L2 = _dot3(se, se)
+        t = np.clip(_dot3(se, sp) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+        r = sp - se * t
+        d2 = _dot3(r, r)
+        better = d2 < best_d2
+        best_d2 = np.where(better, d2, best_d2)
+        # the point s + t (e - s) in barycentrics (v, w) of the triangle
+        ev, ew = ((t, 0.0), (1.0 - t, t), (0.0, 1.0 - t))[edge]
+        v = np.where(better, ev, v); w = np.where(better, ew, w)
+    return v, w
+
+
+def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Exact closest points of points ``p`` (M,3) to triangles (a, b, c) (M,3 each), pairwise.
+
+    Returns (points (M,3), barycentrics (M,3)).  Row-major front end of
+    :func:`closest_point_on_triangles_soa` (same numbers).
+    """
+    q, bary = closest_point_on_triangles_soa(np.asarray(p, np.float64).T, np.asarray(a, np.float64).T,
+                                             np.asarray(b, np.float64).T, np.asarray(c, np.float64).T)
+    return q.T, bary.T
 
 
 @dataclass
@@ -107,12 +148,23 @@ class SurfaceIndex:
         _, idx = self.tree.query(P, k=k)
         idx = idx.reshape(len(P), k)
         cand = self.sample_face[idx]  # (M,k)
-        tri = self.vertices[self.faces[cand.ravel()]]
-        q, bary = closest_point_on_triangles(np.repeat(P, k, axis=0), tri[:, 0], tri[:, 1], tri[:, 2])
-        d2 = ((q - np.repeat(P, k, axis=0)) ** 2).sum(1).reshape(len(P), k)
+        fv = self.faces[cand.ravel()]
+        VT = self._vertices_T()
+        PT = np.repeat(np.ascontiguousarray(P.T), k, axis=1)
+        q, bary = closest_point_on_triangles_soa(PT, *(np.take(VT, fv[:, j], axis=1) for j in range(3)))
+        r = q - PT
+        d2 = _dot3(r, r).reshape(len(P), k)
         best = np.argmin(d2, axis=1)
         rows = np.arange(len(P)) * k + best
-        return np.sqrt(d2[np.arange(len(P)), best]), q[rows], cand[np.arange(len(P)), best], bary[rows]
+        return (np.sqrt(d2[np.arange(len(P)), best]), q[:, rows].T, cand[np.arange(len(P)), best],
+                bary[:, rows].T)
+
+    def _vertices_T(self) -> np.ndarray:
+        # component-major copy for the closest-point kernel, made once per index
+        vt = self.__dict__.get("_vt")
+        if vt is None:
+            vt = self.__dict__["_vt"] = np.ascontiguousarray(self.vertices.T)
+        return vt
 
 
 def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8):

@@ -9,9 +9,10 @@ import trimesh
 
 from sdk import metrics
 from sdk.errors import InvalidMeshError, OptionsError
+from sdk.geometry import closest_point_on_triangles
 from sdk.solve.cloth import (ClothOptions, ClothResult, Pins, load_materials, resolve_material,
                              simulate)
-from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, closest_point_on_triangles, project
+from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project
 from sdk.solve.cloth.constraints import dihedral_and_gradients
 from sdk.solve.cloth.scenes import capped_cylinder, grid_sheet, icosphere, tube
 from sdk.solve.cloth.topology import bending_stencils, colour_constraints, unique_edges

@@ -36,6 +36,35 @@ def test_closest_point_regions():
         np.testing.assert_allclose(bary.sum(), 1.0)
 
 
+def test_closest_point_small_and_degenerate_triangles(rng):
+    # a 1 mm triangle is a triangle: the point above its interior projects straight down (an
+    # absolute flatness threshold would send it to the centroid)
+    s = 1e-3
+    got, bary = closest_point_on_triangles(np.array([[s / 4, s / 4, 1.0]]), np.zeros((1, 3)),
+                                           np.array([[s, 0, 0]]), np.array([[0, s, 0]]))
+    np.testing.assert_allclose(got[0], (s / 4, s / 4, 0), atol=1e-15)
+    np.testing.assert_allclose(bary[0], (0.5, 0.25, 0.25), atol=1e-12)
+    # collinear and coincident corners: the triangle is its edges; compare with dense samples
+    # of the three segments
+    M = 600
+    a = rng.normal(size=(M, 3))
+    b = a + rng.normal(size=(M, 3))
+    c = a + (b - a) * rng.uniform(-1, 2, (M, 1))       # collinear, c anywhere on the line
+    c[:150] = b[:150]
+    b[150:250] = a[150:250]
+    c[150:200] = a[150:200]                            # a point "triangle"
+    p = rng.normal(size=(M, 3)) * 2
+    q, bary = closest_point_on_triangles(p, a, b, c)
+    assert np.all(np.isfinite(q)) and np.allclose(bary.sum(1), 1.0)
+    np.testing.assert_allclose(bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c, q, atol=1e-12)
+    t = np.linspace(0, 1, 4001)[:, None, None]
+    best = np.full(M, np.inf)
+    for s0, s1 in ((a, b), (b, c), (c, a)):
+        best = np.minimum(best, np.linalg.norm(s0 + t * (s1 - s0) - p, axis=2).min(0))
+    d = np.linalg.norm(q - p, axis=1)
+    assert np.all(d <= best + 1e-12) and np.all(d >= best - 1e-5)
+
+
 def test_winding_inside_sphere_and_open_mesh(rng):
     s = trimesh.creation.icosphere(3)
     P = rng.uniform(-1.4, 1.4, (3000, 3))

@@ -26,67 +26,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ...errors import InvalidMeshError
+from ...geometry import closest_point_on_triangles_soa
+from ...mesh import vertex_normals
 from .topology import face_areas, nondegenerate_faces, validate_faces, validate_vertices
 
 _EPS = 1e-12
-
-
-def _d(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def closest_point_soa(p, a, b, c):
-    """Exact closest point of p to triangle (a,b,c), element-wise over component-major
-    (3,M) arrays.  Returns (closest (3,M), bary (3,M)).
-
-    Voronoi-region tests (Ericson, Real-Time Collision Detection 5.1.5), evaluated for all
-    elements and blended with masks; the first region that applies wins, as in the scalar
-    algorithm.  Degenerate triangles fall back to a vertex or edge answer.
-    """
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = _d(ab, ap), _d(ac, ap)
-    bp = p - b
-    d3, d4 = _d(ab, bp), _d(ac, bp)
-    cp = p - c
-    d5, d6 = _d(ab, cp), _d(ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = va + vb + vc
-        good = np.abs(den) > _EPS
-        v = np.where(good, vb / den, 1.0 / 3)
-        w = np.where(good, vc / den, 1.0 / 3)
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        e43, e56 = d4 - d3, d5 - d6
-        t_bc = e43 / (e43 + e56)
-    # apply regions in reverse priority so the earliest test has the last word
-    m = (va <= 0) & (e43 >= 0) & (e56 >= 0)               # edge BC
-    v = np.where(m, 1 - t_bc, v); w = np.where(m, t_bc, w)
-    m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)                 # edge AC
-    v = np.where(m, 0.0, v); w = np.where(m, t_ac, w)
-    m = (d6 >= 0) & (d5 <= d6)                            # vertex C
-    v = np.where(m, 0.0, v); w = np.where(m, 1.0, w)
-    m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)                 # edge AB
-    v = np.where(m, t_ab, v); w = np.where(m, 0.0, w)
-    m = (d3 >= 0) & (d4 <= d3)                            # vertex B
-    v = np.where(m, 1.0, v); w = np.where(m, 0.0, w)
-    m = (d1 <= 0) & (d2 <= 0)                             # vertex A
-    v = np.where(m, 0.0, v); w = np.where(m, 0.0, w)
-    bad = ~np.isfinite(v) | ~np.isfinite(w)
-    if np.any(bad):
-        v = np.where(bad, 0.0, v); w = np.where(bad, 0.0, w)
-    u = 1.0 - v - w
-    closest = a + ab * v + ac * w
-    return closest, np.stack([u, v, w])
-
-
-def closest_point_on_triangles(p, a, b, c):
-    """Row-major wrapper of :func:`closest_point_soa`: p, a, b, c (M,3) ->
-    (closest (M,3), bary (M,3))."""
-    cl, bary = closest_point_soa(p.T, a.T, b.T, c.T)
-    return cl.T, bary.T
 
 
 class SurfaceTopology:
@@ -140,18 +84,6 @@ class SurfaceTopology:
         self.sample_bary = np.concatenate(barys)
 
 
-def vertex_normals(v, faces):
-    """Area-weighted unit vertex normals (V,3); isolated vertices get (0,1,0)."""
-    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        vn += np.stack([np.bincount(faces[:, k], weights=fn[:, c], minlength=len(v))
-                        for c in range(3)], axis=1)
-    ln = np.linalg.norm(vn, axis=1)
-    vn = np.where(ln[:, None] > _EPS, vn / np.maximum(ln, _EPS)[:, None], [0.0, 1.0, 0.0])
-    return vn
-
-
 class SurfaceFrame:
     """A collider surface at one frame: vertices (V,3) m on a SurfaceTopology."""
 
@@ -159,6 +91,9 @@ class SurfaceFrame:
         self.topo = topo
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.normals = vertex_normals(self.vertices, topo.faces)
+        # a vertex whose face normals cancel has none: give it a fixed unit one so blended
+        # contact normals never collapse to zero
+        self.normals[~np.any(self.normals != 0, axis=1)] = (0.0, 1.0, 0.0)
         self.vertices_T = np.ascontiguousarray(self.vertices.T)
         tri = self.vertices[topo.faces[topo.sample_face]]
         self._samples = np.einsum("sk,skj->sj", topo.sample_bary, tri)
@@ -245,9 +180,9 @@ def project(points, cand, topo: SurfaceTopology, verts, vnormals, verts_T=None) 
     a = np.take(vT, fv[:, 0], axis=1)
     b = np.take(vT, fv[:, 1], axis=1)
     c = np.take(vT, fv[:, 2], axis=1)
-    cl, bary = closest_point_soa(P, a, b, c)
+    cl, bary = closest_point_on_triangles_soa(P, a, b, c)
     diff = P - cl
-    d2 = _d(diff, diff).reshape(M, K)
+    d2 = (diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2]).reshape(M, K)
     best = np.argmin(d2, axis=1) if K > 1 else np.zeros(M, np.int64)
     sel = np.arange(M) * K + best
     face = cand[np.arange(M), best]

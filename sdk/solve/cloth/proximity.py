@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .collider import closest_point_on_triangles
+from ...geometry import closest_point_on_triangles
 
 _EPS = 1e-12
 
