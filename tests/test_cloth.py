@@ -284,6 +284,20 @@ def test_fast_thin_limb_does_not_tunnel():
         assert not metrics.inside_mask(r.vertices, bv + [0, 0.4, 0], bf).any()
 
 
+def test_certified_contact_equals_testing_every_candidate():
+    # a bar lifting a sheet (body motion, sliding, follow_body): testing the two nearest
+    # candidates plus the distance bound must give bit for bit the answer of testing all six
+    # candidates every substep, with far fewer full tests
+    bv, bf = capped_cylinder(0.015, -0.5, 0.5, 16, 8, axis=0)
+    v, f = grid_sheet(21, 0.5, y=0.02)
+    ys = np.concatenate([np.zeros(4), np.linspace(0, 0.3, 7)[1:], np.full(3, 0.3)])
+    body = BodySequence(np.stack([bv * [1, 1 + y, 1 + y] + [0, y, 0] for y in ys]), bf)
+    r = {k: simulate(v, f, v, body, ClothOptions(**FAST, k_near=k)) for k in (2, 6)}
+    assert r[2].info["contact_tests"] == r[6].info["contact_tests"] > 0
+    assert r[2].info["full_contact_tests"] < 0.3 * r[2].info["contact_tests"]
+    np.testing.assert_array_equal(r[2].vertices, r[6].vertices)
+
+
 # ----------------------------------------------------------------------------- synthetic garment
 def test_synthetic_shirt_moves_to_new_proxy_body():
     import sdk.body as sb

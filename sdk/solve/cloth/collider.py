@@ -147,6 +147,7 @@ class Projection:
     normal: np.ndarray
     cand_d2: np.ndarray | None = None     # (M,K) squared distance to every candidate
     cand_sub: np.ndarray | None = None    # (M,k) nearest few candidates (set by the solver)
+    cand_sub_d2: np.ndarray | None = None  # (M,k) their squared distances (inf: not queried)
 
     def nearest_candidates(self, cand: np.ndarray, k: int) -> np.ndarray:
         """The k candidates of each row closest at projection time (M,k)."""
@@ -154,6 +155,12 @@ class Projection:
             return cand
         o = np.argsort(self.cand_d2, axis=1)[:, :k]
         return np.take_along_axis(cand, o, 1)
+
+    def nearest_d2(self, cand: np.ndarray, k: int) -> np.ndarray:
+        """Squared distances (M,k) to the candidates :meth:`nearest_candidates` keeps."""
+        if cand.shape[1] <= k:
+            return self.cand_d2
+        return np.sort(self.cand_d2, axis=1)[:, :k]
 
 
 def full_projection(n: int, idx: np.ndarray, pr: "Projection") -> "Projection":

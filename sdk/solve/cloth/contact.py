@@ -12,7 +12,16 @@ within ``band`` of the body become active.  Each substep:
   its body anchor since its last search gets new candidate faces from the KD tree;
 * exact closest point over the candidates, push-out to the thickness (capped per substep for
   points that were already inside), Coulomb friction on the substep's tangential motion
-  relative to the body point, and the velocity bookkeeping (see ``apply``).
+  relative to the body point, and the velocity bookkeeping (see ``apply``);
+* certified winner: the test over all candidates is only needed when the winner can change.
+  After a full test a vertex keeps its ``k_near`` nearest candidates and its distance to the
+  next one.  Distance to a triangle is 1-Lipschitz in the point and in the triangle's
+  corners, and unchanged when both move by the same vector; so that distance, minus the
+  vertex's motion since then relative to the motion of its body anchor point, minus the
+  accumulated motion of the candidates' corners relative to that same anchor motion, bounds
+  every other candidate from below.  A vertex nearer than that to one of its near candidates
+  is tested against those alone, which gives the full test's answer bit for bit (ties
+  resolve in the same column order); the others get the full test and a new bound.
 """
 from __future__ import annotations
 
@@ -34,12 +43,17 @@ def interp_T(BT: np.ndarray, fv: np.ndarray, bary: np.ndarray) -> np.ndarray:
 class BodyContact:
     """Contact state of one frame.  mu_s, mu_k (N,) friction; free (N,) bool (not pinned)."""
 
-    def __init__(self, opts, mu_s, mu_k, free, k_sub: int):
+    def __init__(self, opts, mu_s, mu_k, free, k_sub: int, k_near: int = 2):
         self.o = opts
         self.mu_s, self.mu_k, self.free = mu_s, mu_k, free
         self.k_sub = k_sub
+        # candidates tested every substep; the other ones only when their distance bound
+        # says they might win (two, because the two faces beside an edge tie for every point
+        # whose closest point is on that edge: with one such points always need a full test)
+        self.k_near = k_near
         self.n_refresh = 0
         self.n_tests = 0
+        self.n_full_total = 0        # tests that had to try every candidate
         # substeps each vertex has stayed inside despite its capped push-out: the cap grows
         # with it, so taut cloth pulling the vertex back cannot hold it inside for ever
         self.stuck = np.zeros(len(free))
@@ -55,6 +69,56 @@ class BodyContact:
         self.anc_q = pr0.closest[a].copy()           # the body point there, at that time
         self.gap = pr0.dist.copy()                   # (N,) distance after the last test
         self.safe = pr0.dist[a].copy()               # lower bound of the current distance
+        # winner certificates; the frame-start query was a full test of every candidate
+        n = len(a)
+        kn = min(self.k_near, self.cand.shape[1])
+        self.near = np.zeros((n, kn), np.int64)      # nearest candidate columns, in column order
+        self.other = np.zeros(n)                     # distance to the nearest other candidate
+        self.p_ref = np.zeros((n, 3))                # where that was measured
+        self.ref_acc = np.zeros((n, 3))              # anchor motion since then
+        self.body_acc = np.zeros(n)                  # bound on corner motion relative to it
+        self.dBsT = None
+        self.ref_step = np.zeros((n, 3))             # anchor motion per substep
+        self.body_bound = np.zeros(n)                # corner motion relative to it per substep
+        self._set_full(np.arange(n), x[a], pr0.cand_sub_d2[a])
+
+    def begin_substeps(self, dBsT):
+        """Bind the body's motion per substep, dBsT (3,V) (None when static), once the frame's
+        substep count is known."""
+        self.dBsT = dBsT
+        if dBsT is not None:
+            self._bound_rows(np.arange(len(self.act)))
+
+    def _bound_rows(self, rows):
+        """Per-substep motion of each row's body anchor point and a bound on how far any
+        corner of its candidate faces moves relative to it."""
+        if self.dBsT is None or len(rows) == 0:
+            return
+        ref = interp_T(self.dBsT, self.topo.faces[self.anc_f[rows]], self.anc_b[rows])
+        fv = self.topo.faces[self.cand[rows]].reshape(len(rows), -1)    # (R,3K)
+        d = np.take(self.dBsT, fv, axis=1) - ref.T[:, :, None]          # (3,R,3K)
+        self.ref_step[rows] = ref
+        self.body_bound[rows] = np.sqrt((d * d).sum(0).max(1))
+
+    def _set_full(self, rows, p, d2):
+        """Record a full candidate test of ``rows`` (active-set rows) at positions p (R,3) with
+        squared distances d2 (R,K) to their candidates: the k_near nearest distinct faces and
+        the distance to the nearest face beyond them."""
+        c = self.cand[rows]
+        K, kn = c.shape[1], self.near.shape[1]
+        # a column repeating a face of an earlier column is the same test: leave it out
+        dup = np.zeros(c.shape, bool)
+        for j in range(1, K):                       # loop over candidate columns (<= 32)
+            dup[:, j] = np.any(c[:, :j] == c[:, j:j + 1], axis=1)
+        d2 = np.where(dup, np.inf, d2)
+        order = np.argsort(d2, axis=1, kind="stable")
+        # the nearest columns in column order, so that ties resolve as in the full test
+        self.near[rows] = np.sort(order[:, :kn], axis=1)
+        self.other[rows] = (np.sqrt(np.take_along_axis(d2, order[:, kn:kn + 1], 1)[:, 0])
+                            if K > kn else np.inf)
+        self.p_ref[rows] = p
+        self.ref_acc[rows] = 0.0
+        self.body_acc[rows] = 0.0
 
     def apply(self, xp, x, x_old, BsT, dBsT, ns, t1: float, body_step: float, moving: bool):
         """One substep, in place on xp (N,3).  x: positions at the substep start; x_old: the
@@ -67,8 +131,12 @@ class BodyContact:
         a = self.act
         if len(a) == 0:
             return x_old, None
-        move = np.sqrt(np.einsum("ij,ij->i", xp[a] - x[a], xp[a] - x[a]))
+        da = xp[a] - x[a]
+        move = np.sqrt(np.einsum("ij,ij->i", da, da))
         self.safe -= move + body_step
+        if self.dBsT is not None:
+            self.body_acc += self.body_bound
+            self.ref_acc += self.ref_step
         loc = np.nonzero(self.safe <= o.body_thickness)[0]
         if len(loc) == 0:
             return x_old, None
@@ -91,7 +159,9 @@ class BodyContact:
             self.x_q[sl] = xp[a[sl]]
             self.anc_f[sl], self.anc_b[sl], self.anc_q[sl] = pq.face, pq.bary, pq.closest
             self.n_refresh += len(sl)
-        pr = project(xp[ids], self.cand[loc], topo, BsT.T, ns, BsT)
+            self._set_full(sl, xp[a[sl]], pq.nearest_d2(c_new, self.cand.shape[1]))
+            self._bound_rows(sl)
+        pr = self._project(xp, ids, loc, BsT, ns)
         pen = o.body_thickness - pr.dist
         hit = (pen > 0) & self.free[ids]
         g_last = self.gap[ids]
@@ -128,3 +198,23 @@ class BodyContact:
         self.safe[loc[hit]] = after
         self.stuck[ia] = np.where(after < 0, self.stuck[ia] + 1, 0)
         return x_old, (ia, nrm, dBc)
+
+    def _project(self, xp, ids, loc, BsT, ns):
+        """Closest body point of the tested vertices ids (active rows loc): every row against
+        its near candidates; the rows that bound cannot certify against all of them."""
+        p = xp[ids]
+        topo, Bs = self.topo, BsT.T
+        near = np.take_along_axis(self.cand[loc], self.near[loc], 1)
+        pr = project(p, near, topo, Bs, ns, BsT)
+        rel = p - self.p_ref[loc] - self.ref_acc[loc]
+        lower = self.other[loc] - np.sqrt(np.einsum("ij,ij->i", rel, rel)) - self.body_acc[loc]
+        redo = np.nonzero(~(np.sqrt(pr.cand_d2.min(axis=1)) < lower))[0]
+        if len(redo):
+            rows = loc[redo]
+            pf = project(p[redo], self.cand[rows], topo, Bs, ns, BsT)
+            self._set_full(rows, p[redo], pf.cand_d2)
+            self.n_full_total += len(redo)
+            for k in ("face", "bary", "closest", "dist", "normal"):
+                getattr(pr, k)[redo] = getattr(pf, k)
+        pr.cand_d2 = None
+        return pr

@@ -89,6 +89,10 @@ class ClothOptions:
       skip the per-substep contact test.
     k_candidates: candidate triangles per vertex per frame.  sample_spacing: surface sample
       spacing of the collider search tree.
+    k_near: of a vertex's candidates, how many nearest are tested every substep; the others
+      only when their distance bound (distance at the last full test minus the motion since)
+      cannot rule them out, so the answer is the same as testing all of them.  >= the
+      candidate count tests all of them every substep (slower, same result).
     character_sdf_voxel: voxel size of the signed-distance field that decides inside/outside
       for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
       normals instead.
@@ -118,6 +122,7 @@ class ClothOptions:
     resize: object = None
     collision_band: float = 0.03
     k_candidates: int = 6
+    k_near: int = 2
     sample_spacing: float = 0.02
     character_sdf_voxel: float = 0.006
     keep_frames: bool = False
@@ -153,6 +158,7 @@ class ClothOptions:
         num("follow_radius", 0, strict_lo=True)
         num("collision_band", 0)
         num("k_candidates", 1, 32, integer=True)
+        num("k_near", 1, 32, integer=True)
         num("sample_spacing", 0, strict_lo=True)
         num("character_sdf_voxel", 0)
         if self.damping is not None:
@@ -506,7 +512,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     attach = None
 
     last_tgt = None
-    contact = BodyContact(opts, G.mu_s, G.mu_k, free, _K_SUB)
+    contact = BodyContact(opts, G.mu_s, G.mu_k, free, _K_SUB, opts.k_near)
     carry_pr = None                  # the previous frame's end query, reused when valid
     for k in range(T):
         tf = t_frame = time.perf_counter()
@@ -547,10 +553,12 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
             attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x0[pin_idx] - pr0.closest[pin_idx],
                       topo, ~np.isfinite(pr0.dist[pin_idx]))
         fol = None
+        dBsT = dBT * (1.0 / nsub) if moving else None      # body motion per substep (3,V)
         if moving and opts.follow_body > 0:
             fol = np.nonzero(wf > 0)[0]
-            fol_fv = topo.faces[pr0.face[fol]]
-            fol_b = pr0.bary[fol] * wf[fol, None]
+            # the carried motion is the same every substep of the frame
+            shift = interp_T(dBsT, topo.faces[pr0.face[fol]], pr0.bary[fol] * wf[fol, None])
+        contact.begin_substeps(dBsT)
         if use_cc:
             pairs = find_pairs(x, G.faces, G.rest, G.face_piece, G.face_layer, G.vertex_piece,
                                G.vertex_layer, np.where((pr0.dist < band)[:, None], pr0.normal, 0.0),
@@ -569,14 +577,12 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
             t1 = s / nsub
             ti = time.perf_counter()
             BsT = B0T + dBT * t1 if moving else B0T
-            dBsT = dBT * (1.0 / nsub) if moving else None
             v += gstep
             v *= decay
             _clamp_speed(v, vmax2)
             x_old = x
             xp = x + v * h
             if fol is not None:
-                shift = interp_T(dBsT, fol_fv, fol_b)
                 xp[fol] += shift
                 x_old = x.copy()
                 x_old[fol] += shift          # moving frame: carried motion is not velocity
@@ -666,6 +672,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 n_frames=T, cloth_contact=bool(use_cc), resize=resize.tolist(),
                 projections=int(n_proj), candidate_refreshes=int(contact.n_refresh),
                 contact_tests=int(contact.n_tests),
+                full_contact_tests=int(contact.n_full_total),
                 projections_per_s=float(n_proj / max(tm["constraints"], 1e-9)),
                 body_duplicate_faces_removed=int(proxy_topo.n_duplicates_removed),
                 character_duplicate_faces_removed=(int(char_topo.n_duplicates_removed)
@@ -695,7 +702,10 @@ def _query(surf: SurfaceFrame, x, opts, max_distance):
     full = full_projection(len(x), near, pr)
     sub = np.zeros((len(x), min(_K_SUB, cand.shape[1])), np.int64)
     sub[near] = pr.nearest_candidates(cand[near], _K_SUB)
+    sub_d2 = np.full(sub.shape, np.inf)
+    sub_d2[near] = pr.nearest_d2(cand[near], _K_SUB)
     full.cand_sub = sub
+    full.cand_sub_d2 = sub_d2
     return full
 
 
