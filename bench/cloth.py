@@ -10,7 +10,9 @@ Sections (all in one run, one core):
               * baseline_transfer: no simulation: carry each garment vertex with its nearest
                 proxy point (offset along the normal) to the target body, then push vertices
                 found inside out to the nearest surface point.
-  solvers   Jacobi vs graph-coloured Gauss-Seidel on the same garment (strain per CPU second).
+  solvers   Jacobi vs graph-coloured Gauss-Seidel on the same garment (strain per CPU second),
+            and contact testing all 6 candidate faces every substep (k_near=6) instead of the
+            certified 2 (same answer, more work).
   scaling   a sheet draped on a sphere at 5k, 10k, 20k, 40k vertices (10 frames each).
   kernels   constraint projections per second (stretch GS / Jacobi, dihedral bending) and
             exact point-triangle tests per second at 10k vertices.
@@ -147,6 +149,8 @@ def bench_garment(quick):
     rows["ours_gauss_seidel"] = dict(wall_s=c.wall, cpu_s=c.cpu, **quality(r.vertices, rest_s, f, target, bf),
                                      timings={k: round(x, 3) for k, x in r.timings.items()},
                                      substeps=int(r.stats["substeps"].sum()),
+                                     contact_tests=r.info["contact_tests"],
+                                     full_contact_tests=r.info["full_contact_tests"],
                                      projections_per_s=r.info["projections_per_s"],
                                      options=dict(substeps=20, stretch_iterations=4, bend_every=2))
     with Clock() as c:
@@ -168,9 +172,11 @@ def bench_solvers(ctx, quick):
     rows = {}
     configs = {"jacobi_relax1.5_sub20_it4": dict(method="jacobi"),
                "gauss_seidel_sub20_it2": dict(stretch_iterations=2),
-               "gauss_seidel_sub40_it1": dict(substeps=40, stretch_iterations=1, bend_every=1)}
+               "gauss_seidel_sub40_it1": dict(substeps=40, stretch_iterations=1, bend_every=1),
+               "gauss_seidel_all_6_candidates_each_substep": dict(k_near=6)}
     if quick:
-        configs = {"jacobi_relax1.5_sub20_it4": dict(method="jacobi")}
+        configs = {k: configs[k] for k in ("jacobi_relax1.5_sub20_it4",
+                                           "gauss_seidel_all_6_candidates_each_substep")}
     for name, kw in configs.items():
         with Clock() as c:
             r = simulate(v, f, v, seq, ClothOptions(resize="auto", **kw))

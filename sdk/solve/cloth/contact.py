@@ -5,9 +5,11 @@ Per frame the solver hands over the frame-start projection of every cloth vertex
 within ``band`` of the body become active.  Each substep:
 
 * conservative advancement: an active vertex is tested only when its last known distance to
-  the body minus the motion since then (its own plus the body's uncarried motion) could be
-  under the contact thickness; vertices resting on the body are tested every substep,
-  vertices hovering a centimetre away every few;
+  the body minus the motion since then could be under the contact thickness.  The motion is
+  the vertex's own relative to its body anchor point plus a bound on how far the corners of
+  its candidate faces move relative to that anchor (per vertex, so cloth carried along by a
+  fast limb is not re-tested for the limb's speed); vertices resting on the body are tested
+  every substep, vertices hovering a centimetre away rarely;
 * candidate refresh: a tested vertex that slid more than half a sample spacing relative to
   its body anchor since its last search gets new candidate faces from the KD tree;
 * exact closest point over the candidates, push-out to the thickness (capped per substep for
@@ -120,11 +122,11 @@ class BodyContact:
         self.ref_acc[rows] = 0.0
         self.body_acc[rows] = 0.0
 
-    def apply(self, xp, x, x_old, BsT, dBsT, ns, t1: float, body_step: float, moving: bool):
+    def apply(self, xp, x, x_old, BsT, dBsT, ns, t1: float, moving: bool):
         """One substep, in place on xp (N,3).  x: positions at the substep start; x_old: the
         reference for the velocity update (x plus the carried motion), may be replaced by a
         copy.  BsT (3,V) body now, dBsT (3,V) its motion this substep (None when static),
-        ns (V,3) body normals now, body_step: bound on the body's uncarried motion per substep.
+        ns (V,3) body normals now.
         Returns (x_old, contact) with contact = (vertex ids, normals, body displacement) of
         the vertices pushed this substep, or None."""
         o = self.o
@@ -132,11 +134,15 @@ class BodyContact:
         if len(a) == 0:
             return x_old, None
         da = xp[a] - x[a]
-        move = np.sqrt(np.einsum("ij,ij->i", da, da))
-        self.safe -= move + body_step
         if self.dBsT is not None:
+            # motion relative to the body anchor; the candidates' corners move at most
+            # body_bound relative to that
+            da -= self.ref_step
+            self.safe -= np.sqrt(np.einsum("ij,ij->i", da, da)) + self.body_bound
             self.body_acc += self.body_bound
             self.ref_acc += self.ref_step
+        else:
+            self.safe -= np.sqrt(np.einsum("ij,ij->i", da, da))
         loc = np.nonzero(self.safe <= o.body_thickness)[0]
         if len(loc) == 0:
             return x_old, None
@@ -152,8 +158,13 @@ class BodyContact:
             Bs = BsT.T
             sl = loc[stale]
             surf = self.start if t1 < 0.5 else self.end
-            c_new, _ = surf.candidates(xp[a[sl]], o.k_candidates, 2 * o.k_candidates,
-                                       np.inf)
+            q = xp[a[sl]]
+            if moving:
+                # the search tree holds the body at the frame's start or end, up to half a frame
+                # away from now: search from the point carried along with its anchor to then
+                q = q + interp_T(surf.vertices_T, topo.faces[self.anc_f[sl]], self.anc_b[sl]) \
+                    - anc[stale]
+            c_new, _ = surf.candidates(q, o.k_candidates, 2 * o.k_candidates, np.inf)
             pq = project(xp[a[sl]], c_new, topo, Bs, ns, BsT)
             self.cand[sl] = pq.nearest_candidates(c_new, self.cand.shape[1])
             self.x_q[sl] = xp[a[sl]]

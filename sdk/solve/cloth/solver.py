@@ -548,7 +548,6 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                            opts.substeps, opts.max_substeps))
         h = dt / nsub
         h2 = h * h
-        body_step = rel_disp / nsub
         if attach is None and pins is not None and pins.attach_to_body:
             attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x0[pin_idx] - pr0.closest[pin_idx],
                       topo, ~np.isfinite(pr0.dist[pin_idx]))
@@ -621,7 +620,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
 
             tb = time.perf_counter()
             ns = n0 + dn * t1 if moving else n0
-            x_old, hits = contact.apply(xp, x, x_old, BsT, dBsT, ns, t1, body_step, moving)
+            x_old, hits = contact.apply(xp, x, x_old, BsT, dBsT, ns, t1, moving)
             tm["body_contact"] += time.perf_counter() - tb
 
             if use_cc:
