@@ -5,7 +5,7 @@ what real characters are. Units are whatever the inputs use (metres in the SDK).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -116,6 +116,12 @@ class SurfaceIndex:
     faces: np.ndarray
     sample_face: np.ndarray
     tree: cKDTree
+    # component-major copy (3,V) of the vertices for the closest-point kernel
+    vertices_T: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self.vertices_T is None:
+            self.vertices_T = np.ascontiguousarray(np.asarray(self.vertices, np.float64).T)
 
     @classmethod
     def build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float | None = None,
@@ -149,7 +155,7 @@ class SurfaceIndex:
         idx = idx.reshape(len(P), k)
         cand = self.sample_face[idx]  # (M,k)
         fv = self.faces[cand.ravel()]
-        VT = self._vertices_T()
+        VT = self.vertices_T
         PT = np.repeat(np.ascontiguousarray(P.T), k, axis=1)
         q, bary = closest_point_on_triangles_soa(PT, *(np.take(VT, fv[:, j], axis=1) for j in range(3)))
         r = q - PT
@@ -158,13 +164,6 @@ class SurfaceIndex:
         rows = np.arange(len(P)) * k + best
         return (np.sqrt(d2[np.arange(len(P)), best]), q[:, rows].T, cand[np.arange(len(P)), best],
                 bary[:, rows].T)
-
-    def _vertices_T(self) -> np.ndarray:
-        # component-major copy for the closest-point kernel, made once per index
-        vt = self.__dict__.get("_vt")
-        if vt is None:
-            vt = self.__dict__["_vt"] = np.ascontiguousarray(self.vertices.T)
-        return vt
 
 
 def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8):
