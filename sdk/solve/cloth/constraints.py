@@ -61,6 +61,7 @@ class StretchSet:
         self._D = sp.csr_matrix((np.tile([1.0, -1.0], E), (r, self.edges.reshape(-1))),
                                 shape=(E, n_vertices))
         self.lam = np.zeros(E)
+        self._h2 = None
         N = n_vertices
         self._ii = [np.concatenate([self._i[sl] + c * N for c in range(3)]) for sl in self._slices]
         self._jj = [np.concatenate([self._j[sl] + c * N for c in range(3)]) for sl in self._slices]
@@ -80,31 +81,39 @@ class StretchSet:
     def begin_substep(self):
         self.lam[:] = 0.0
 
-    def project(self, x: np.ndarray, h2: float) -> None:
-        """One pass over all edges, in place on x (N,3)."""
+    def project(self, x: np.ndarray, h2: float, sweeps: int = 1) -> None:
+        """``sweeps`` passes over all edges, in place on x (N,3)."""
         if len(self.edges) == 0:
             return
+        if self._h2 != h2:                  # time-step scaled compliances, once per step size
+            self._h2 = h2
+            self._at = self.alpha_tension * (1.0 / h2)
+            self._ac = self.alpha_compression * (1.0 / h2)
         if self.method == "jacobi":
-            d = self._D @ x
-            ln = np.sqrt(np.einsum("ij,ij->i", d, d))
-            dlam = self._dlam(ln, slice(None), h2)
-            x += self._S @ (d * (dlam / np.maximum(ln, _EPS))[:, None])
+            for _ in range(sweeps):
+                d = self._D @ x
+                ln = np.sqrt(np.einsum("ij,ij->i", d, d))
+                dlam = self._dlam(ln, slice(None))
+                x += self._S @ (d * (dlam / np.maximum(ln, _EPS))[:, None])
             return
         # Gauss-Seidel on a flat component-major copy (3N,): one colour at a time, 1-D
-        # gathers and scatters (vertices are unique within a colour)
+        # gathers and scatters (vertices are unique within a colour, so the gathered values
+        # are still current when written back)
         xf = np.ascontiguousarray(x.T).reshape(-1)
-        for sl, ii, jj in zip(self._slices, self._ii, self._jj):
-            m = sl.stop - sl.start
-            d = (xf[ii] - xf[jj]).reshape(3, m)
-            ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            c = d * (self._dlam(ln, sl, h2) / np.maximum(ln, _EPS))
-            xf[ii] += (c * self._wi[sl]).reshape(-1)
-            xf[jj] -= (c * self._wj[sl]).reshape(-1)
+        for _ in range(sweeps):
+            for sl, ii, jj in zip(self._slices, self._ii, self._jj):
+                m = sl.stop - sl.start
+                xi, xj = xf[ii], xf[jj]
+                d = (xi - xj).reshape(3, m)
+                ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                c = d * (self._dlam(ln, sl) / np.maximum(ln, _EPS))
+                xf[ii] = xi + (c * self._wi[sl]).reshape(-1)
+                xf[jj] = xj - (c * self._wj[sl]).reshape(-1)
         x[:] = xf.reshape(3, -1).T
 
-    def _dlam(self, ln, sel, h2):
+    def _dlam(self, ln, sel):
         C = ln - self.rest[sel]
-        alpha = np.where(C > 0, self.alpha_tension[sel], self.alpha_compression[sel]) * (1.0 / h2)
+        alpha = np.where(C > 0, self._at[sel], self._ac[sel])
         lam = self.lam[sel]
         dlam = (-C - alpha * lam) / (self._wsum[sel] + alpha + _EPS)
         lam += dlam

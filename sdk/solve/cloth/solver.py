@@ -598,8 +598,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
             do_bend = (s - 1) % opts.bend_every == 0
             hb2 = h2 * min(opts.bend_every, nsub - s + 1) ** 2
             for _ in range(opts.iterations):
-                for _ in range(opts.stretch_iterations):
-                    G.stretch.project(xp, h2)
+                G.stretch.project(xp, h2, opts.stretch_iterations)
                 if do_bend:
                     G.bend.project(xp, hb2)
                 if pin_idx is not None and not hard:
