@@ -9,9 +9,10 @@ import trimesh
 
 from sdk import metrics
 from sdk.errors import InvalidMeshError, OptionsError
+from sdk.geometry import closest_point_on_triangles
 from sdk.solve.cloth import (ClothOptions, ClothResult, Pins, load_materials, resolve_material,
                              simulate)
-from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, closest_point_on_triangles, project
+from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project
 from sdk.solve.cloth.constraints import dihedral_and_gradients
 from sdk.solve.cloth.scenes import capped_cylinder, grid_sheet, icosphere, tube
 from sdk.solve.cloth.topology import bending_stencils, colour_constraints, unique_edges
@@ -281,6 +282,20 @@ def test_fast_thin_limb_does_not_tunnel():
         # still hanging on the bar (a tunnelled cloth would be left behind near y = 0)
         assert y.max() > 0.415 and np.median(y) > 0.25
         assert not metrics.inside_mask(r.vertices, bv + [0, 0.4, 0], bf).any()
+
+
+def test_certified_contact_equals_testing_every_candidate():
+    # a bar lifting a sheet (body motion, sliding, follow_body): testing the two nearest
+    # candidates plus the distance bound must give bit for bit the answer of testing all six
+    # candidates every substep, with far fewer full tests
+    bv, bf = capped_cylinder(0.015, -0.5, 0.5, 16, 8, axis=0)
+    v, f = grid_sheet(21, 0.5, y=0.02)
+    ys = np.concatenate([np.zeros(4), np.linspace(0, 0.3, 7)[1:], np.full(3, 0.3)])
+    body = BodySequence(np.stack([bv * [1, 1 + y, 1 + y] + [0, y, 0] for y in ys]), bf)
+    r = {k: simulate(v, f, v, body, ClothOptions(**FAST, k_near=k)) for k in (2, 6)}
+    assert r[2].info["contact_tests"] == r[6].info["contact_tests"] > 0
+    assert r[2].info["full_contact_tests"] < 0.3 * r[2].info["contact_tests"]
+    np.testing.assert_array_equal(r[2].vertices, r[6].vertices)
 
 
 # ----------------------------------------------------------------------------- synthetic garment
