@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT  # noqa: E402
+from sdk.errors import LuivitonError  # noqa: E402
 from sdk.pipeline import DressOptions, dress, resize  # noqa: E402
 
 
@@ -53,9 +54,13 @@ def main(argv=None):
     # baseline: nearest-point correspondences for both sides, same registration and solver
     with tempfile.TemporaryDirectory() as cache:
         t = time.perf_counter()
-        base = dress(a.garment, a.character, DressOptions(cache_dir=cache, quiet=True, correspondence="nearest"))
-        rows["baseline_nearest_point"] = dict(total_s=time.perf_counter() - t, stages=base.log.timings_s,
-                                              metrics=base.metrics)
+        try:
+            base = dress(a.garment, a.character, DressOptions(cache_dir=cache, quiet=True, correspondence="nearest"))
+            rows["baseline_nearest_point"] = dict(total_s=time.perf_counter() - t, stages=base.log.timings_s,
+                                                  metrics=base.metrics)
+        except LuivitonError as e:  # the baseline may not even produce a result
+            rows["baseline_nearest_point"] = dict(total_s=time.perf_counter() - t, stages={},
+                                                  error=f"{type(e).__name__}: {e}")
     info = dict(garment=os.path.relpath(a.garment, ROOT), character=os.path.relpath(a.character, ROOT),
                 garment_vertices=int(sum(len(x.vertices) for x in cold.garments)),
                 character_vertices=int(len(cold.character.vertices)), peak_memory_mb=peak_mb(),
@@ -66,8 +71,13 @@ def main(argv=None):
     print(f"{'run':24s}" + "".join(f"{s:>14s}" for s in stage_names) + f"{'total s':>10s}{'interpen.':>11s}")
     for k, r in rows.items():
         ip = r.get("metrics", {}).get("interpenetration_ratio")
+        if "error" in r:
+            continue
         print(f"{k:24s}" + "".join(f"{r['stages'].get(s, float('nan')):14.2f}" for s in stage_names)
               + f"{r['total_s']:10.2f}" + (f"{ip:11.4f}" if ip is not None else f"{'':11s}"))
+    for k, r in rows.items():
+        if "error" in r:
+            print(f"{k}: failed ({r['error'][:120]})")
     print(f"resize / cold time ratio: {rows['resize_1.05']['total_s'] / rows['cold']['total_s']:.3f}")
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
