@@ -58,6 +58,7 @@ class BodyCorrOptions:
     facing_hint: bool = True
     mirror_tta: bool = True
     side_vote: bool = True
+    vote_whole_limb: bool = True
     filter_relative: bool = False
 
 
@@ -192,15 +193,23 @@ def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
     return filled[:, :3], filled[:, 3], filled[:, 4:4 + N_PARTS], np.where(seen, spread, 1.0), seen
 
 
-def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weight: np.ndarray,
-                   agree: float = 0.7) -> np.ndarray:
-    """One side per limb segment: side probabilities (N,) after voting.
+#: limb of each part (0 = central): arm chain collar..hand, leg chain hip..toes
+_LIMB = np.zeros(N_PARTS, np.int64)
+_LIMB[[13, 14, 16, 17, 18, 19, 20, 21, 22, 23]] = 1
+_LIMB[[1, 2, 4, 5, 7, 8, 10, 11]] = 2
 
-    Vertices predicted on a sided part form segments: connected components of the mesh graph
-    restricted to edges whose ends share the same part up to side (a forearm, left or right).
-    A segment whose weighted side vote is at least ``agree`` one way takes that side entirely
-    (a limb does not change sides half-way); mixed segments (e.g. two touching hands) are left
-    per vertex. Central parts are not touched.
+
+def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weight: np.ndarray,
+                   agree: float = 0.7, whole_limb: bool = True) -> np.ndarray:
+    """One side per limb: side probabilities (N,) after voting.
+
+    Vertices predicted on sided parts form limbs: connected components of the mesh graph
+    restricted to edges whose ends are both on an arm part (collar to hand) or both on a leg
+    part (hip to toes), whatever their predicted side (``whole_limb=False``: the same part up to
+    side, i.e. one segment such as a forearm). A component whose weighted side vote is at least
+    ``agree`` one way takes that side entirely (a limb does not change sides half-way); mixed
+    components (e.g. two clasped hands joining both arms) are left per vertex. Central parts are
+    not touched.
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
@@ -209,7 +218,8 @@ def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weig
     uns = np.where(np.isin(part, _RIGHT), _MIRROR_PART[part], part)
     sided = np.isin(part, _LEFT) | np.isin(part, _RIGHT)
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    keep = sided[e[:, 0]] & sided[e[:, 1]] & (uns[e[:, 0]] == uns[e[:, 1]])
+    key = _LIMB[part] if whole_limb else uns
+    keep = sided[e[:, 0]] & sided[e[:, 1]] & (key[e[:, 0]] == key[e[:, 1]])
     e = e[keep]
     g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     _, comp = connected_components(g, directed=False)
@@ -258,7 +268,7 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     part_id = part_lp.argmax(1).astype(np.uint8)
     side_raw = side_p
     if opt.side_vote:
-        side_p = limb_side_vote(f, part_id, side_p, np.where(seen, 1.0, 0.1))
+        side_p = limb_side_vote(f, part_id, side_p, np.where(seen, 1.0, 0.1), whole_limb=opt.vote_whole_limb)
     sgn = np.where(side_p >= 0.5, 1.0, -1.0)
     # a sided part takes the decided side
     flip = (np.isin(part_id, _LEFT) & (sgn < 0)) | (np.isin(part_id, _RIGHT) & (sgn > 0))
