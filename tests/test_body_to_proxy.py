@@ -13,12 +13,12 @@ from sdk.errors import InvalidMeshError, ModelFileError, NotHumanoidError, Rende
 from sdk.render import Renderer
 
 FIXTURE = os.path.join(os.path.dirname(__file__), "data", "body_corr_val.npz")
-# Measured with the shipped model (step-1000 checkpoint: MEE after the filter 0.048 / 0.055 / 0.062,
-# kept 0.35 / 0.36 / 0.25, swaps 0 / 0 / 0 after, 0.002 / 0.006 / 0.003 before), plus a margin;
-# a regression trips these. Tighten them when a better model ships (sdk/models/MODELS.md).
-MEE_AFTER_MAX = {"plain": 0.07, "proportions": 0.08, "robot_prim": 0.09}
-SWAP_AFTER_MAX = {"plain": 0.02, "proportions": 0.03, "robot_prim": 0.05}
-KEPT_MIN = 0.15
+# Measured with the shipped model (step-2000 checkpoint: MEE after the filter 0.026 / 0.042 /
+# 0.058, kept 0.38 / 0.35 / 0.31, swaps 0 after, 0 / 0.0004 / 0.003 before), plus a margin; a
+# regression trips these. Tighten them when a better model ships (sdk/models/MODELS.md).
+MEE_AFTER_MAX = {"plain": 0.045, "proportions": 0.06, "robot_prim": 0.08}
+SWAP_AFTER_MAX = {"plain": 0.01, "proportions": 0.02, "robot_prim": 0.04}
+KEPT_MIN = 0.2
 
 
 @pytest.fixture(scope="module")
