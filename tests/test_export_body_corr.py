@@ -16,7 +16,16 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "sdk" / "models" / "body_corr.onnx"
-CKPT = ROOT / "runs" / "body_corr" / "best.pt"
+RUN = ROOT / "runs" / "body_corr"
+
+
+def _checkpoint_for(step: int):
+    """A local training checkpoint (best.pt or a kept best_stepN.pt) at ``step``, if any."""
+    import torch
+    for p in [RUN / "best.pt", *sorted(RUN.glob("best_step*.pt"))]:
+        if p.exists() and int(torch.load(p, weights_only=False, map_location="cpu")["step"]) == step:
+            return p
+    return None
 
 
 def _exporter():
@@ -41,13 +50,12 @@ def test_export_parity_fresh_weights(tmp_path):
 
 def test_shipped_onnx_matches_its_checkpoint():
     ex = _exporter()
-    if not SHIPPED.exists() or not CKPT.exists():
-        pytest.skip(f"needs {SHIPPED} and the training checkpoint {CKPT}")
     import onnx
     meta = {p.key: p.value for p in onnx.load(str(SHIPPED)).metadata_props}
-    net, _, info = ex.load_net(str(CKPT))
-    if int(meta.get("train_step", -1)) != info["step"]:
-        pytest.skip(f"checkpoint is at step {info['step']}, the shipped model at {meta.get('train_step')}")
+    ck = _checkpoint_for(int(meta.get("train_step", -1)))
+    if ck is None:
+        pytest.skip(f"no training checkpoint at step {meta.get('train_step')} under {RUN} (not in git)")
+    net, _, _ = ex.load_net(str(ck))
     assert ex.parity(net, SHIPPED, ex.sample_inputs(2, 128)) <= ex.PARITY_TOL
 
 
@@ -63,8 +71,11 @@ if __name__ == "__main__":
         out = ex.export(net, Path(d) / "m.onnx")
         res = {"fresh_128": ex.parity(net, out, ex.sample_inputs(3, 128)),
                "fresh_96": ex.parity(net, out, ex.sample_inputs(1, 96, seed=1))}
-    if SHIPPED.exists() and CKPT.exists():
-        net, _, info = ex.load_net(str(CKPT))
+    import onnx
+    step = int({p.key: p.value for p in onnx.load(str(SHIPPED)).metadata_props}.get("train_step", -1))
+    ck = _checkpoint_for(step)
+    if ck is not None:
+        net, _, _ = ex.load_net(str(ck))
         res["shipped_vs_checkpoint"] = ex.parity(net, SHIPPED, ex.sample_inputs(2, 128))
     print(json.dumps(res))
     sys.exit(0 if max(res.values()) <= ex.PARITY_TOL else 1)
