@@ -379,7 +379,8 @@ def _neckline_keep(grid: Grid, F: Fields, w_n: float, depth: float, shape: str, 
     neckline's top y_nb is the lowest shoulder-line point just outside them."""
     X, Y = grid.xy()
     m = F.mask
-    r0 = int(np.clip(round((neck_y - grid.y0) / grid.px - 0.5), 0, grid.H - 1))
+    # mid-neck row (the neck joint's own row can touch the shoulders' offset surface)
+    r0 = int(np.clip(round((neck_y + 0.05 - grid.y0) / grid.px - 0.5), 0, grid.H - 1))
     c0 = int(np.clip(round((0.0 - grid.x0) / grid.px - 0.5), 0, grid.W - 1))
     row = m[r0]
     if row[c0]:
@@ -390,12 +391,12 @@ def _neckline_keep(grid: Grid, F: Fields, w_n: float, depth: float, shape: str, 
         while hi < grid.W - 1 and row[hi + 1]:
             hi += 1
         neck_w = 0.5 * (hi - lo + 1) * grid.px
-        w_n = max(w_n, neck_w + 0.01)
+        w_n = max(w_n, min(neck_w, 0.12) + 0.01)
     tops = []
     for sx in (-1, 1):
         for off in (0.0, 0.02, 0.04):
             c = int(np.clip(round((sx * (w_n + off) - grid.x0) / grid.px - 0.5), 0, grid.W - 1))
-            r = np.nonzero(m[:, c])[0]
+            r = np.nonzero(m[:, c] & (Y[:, 0] > neck_y - 0.2))[0]
             if len(r):
                 tops.append(Y[r.max(), 0])
     y_nb = (min(tops) if tops else neck_y) - 0.004
@@ -427,8 +428,9 @@ def build_garment_spec(category: str, body, bi: BodyInstance, samples: SurfaceSa
                   neck_depth_b: float, neck_shape: str, w_extra: float, open_front: float | None,
                   hood: bool, sweep: tuple | None, n_vert: int, cuff_shorten: float = 0.0):
         groups = [(TORSO + THIGHS, ease_t)]
-        if sleeve != "none":
-            groups.append((UPPER_ARMS + FOREARMS + (P_LWR, P_RWR), ease_a))
+        # the upper arms are covered even without sleeves: they carry the shoulders (acromion);
+        # armhole cuts remove the arm-sourced pixels again
+        groups.append((UPPER_ARMS + ((FOREARMS + (P_LWR, P_RWR)) if sleeve != "none" else ()), ease_a))
         if hood:
             groups.append(((P_HEAD,), ease_t + rng.uniform(0.01, 0.035)))
         F = offset_fields(grid, samples, groups)
@@ -495,7 +497,7 @@ def build_garment_spec(category: str, body, bi: BodyInstance, samples: SurfaceSa
             lo, hi = (0.006, 0.0) if left_over else (0.0, 0.006)
             panels.append(PanelSpec("front_l", kf & (X > -ov), "front", lo if ov > 0 else 0.0))
             panels.append(PanelSpec("front_r", kf & (X < ov), "front", hi if ov > 0 else 0.0))
-        cover = TORSO + THIGHS + (ARMS if sleeve != "none" else ()) + ((P_HEAD,) if hood else ())
+        cover = TORSO + THIGHS + (ARMS if sleeve != "none" else UPPER_ARMS) + ((P_HEAD,) if hood else ())
         if sweep is not None:
             cover = cover + CALVES
         return PieceSpec(name, F, panels, n_vert, cover), y_nb
@@ -729,6 +731,19 @@ def _fill_outside(F: Fields):
     return zf, zb, m
 
 
+def _unroll_rows(z: np.ndarray, M: np.ndarray, grid: Grid) -> np.ndarray:
+    """Per-row arc length of the depth profile z(x) from x = 0 (signed), as a field (H,W):
+    where a flat pattern panel would put each point.  Outside the region it grows like x."""
+    dzdx = np.gradient(z, grid.px, axis=1)
+    ds = np.where(M, np.sqrt(1.0 + np.minimum(dzdx**2, 9.0)), 1.0) * grid.px
+    c0 = int(np.clip(round((0.0 - grid.x0) / grid.px - 0.5), 0, grid.W - 1))
+    out = np.zeros_like(z)
+    x0 = grid.x0 + (c0 + 0.5) * grid.px
+    out[:, c0 + 1:] = np.cumsum(ds[:, c0 + 1:], axis=1)
+    out[:, :c0] = -np.cumsum(ds[:, :c0][:, ::-1], axis=1)[:, ::-1]
+    return out + x0
+
+
 def triangulate_piece(piece: PieceSpec, grid: Grid, rng: np.random.Generator, seam_mode: str,
                       style: str, flatten: float):
     """Mesh one piece. Returns vertices (N,3), faces (F,3), gen_pos (N,3) (unflattened)."""
@@ -745,13 +760,18 @@ def triangulate_piece(piece: PieceSpec, grid: Grid, rng: np.random.Generator, se
     for p in piece.panels:
         area += (M & p.keep).sum() * grid.px**2
     h = math.sqrt(2 * max(area, 1e-4) / (math.sqrt(3) * max(piece.n_vertices, 50)))
-    h = max(h, 1.2 * grid.px)
+    h = max(h, 0.4 * grid.px)
     distM = ndimage.distance_transform_edt(M) * grid.px
     flat_f = flat_b = None
+    unroll_f = unroll_b = None
     if flatten > 0:
-        zf_max = zf[M].max() + rng.uniform(0.0, 0.08)
-        zb_min = zb[M].min() - rng.uniform(0.0, 0.08)
+        # GarmentCode-like box mesh: flat front/back planes well away from the body, panels as
+        # wide as the unrolled cloth (arc length along each row, measured from x = 0)
+        zf_max = zf[M].max() + rng.uniform(0.02, 0.15)
+        zb_min = zb[M].min() - rng.uniform(0.02, 0.15)
         flat_f, flat_b = zf_max, zb_min
+        unroll_f = _unroll_rows(zf, M, grid)
+        unroll_b = _unroll_rows(zb, M, grid)
     seam = _contours(M, grid, h)
     seam_pts = np.concatenate(seam) if seam else np.zeros((0, 2))
     verts, gens, faces = [], [], []
@@ -764,6 +784,8 @@ def triangulate_piece(piece: PieceSpec, grid: Grid, rng: np.random.Generator, se
         v3 = g3.copy()
         if flatten > 0:
             v3[:, 2] = (1 - flatten) * zm + flatten * z_fl
+            su = 0.5 * (_sample_lookup(unroll_f, grid, seam_pts) + _sample_lookup(unroll_b, grid, seam_pts))
+            v3[:, 0] = (1 - flatten) * v3[:, 0] + flatten * su
         verts.append(v3)
         gens.append(g3)
         shared_idx = np.arange(len(seam_pts))
@@ -834,6 +856,12 @@ def triangulate_piece(piece: PieceSpec, grid: Grid, rng: np.random.Generator, se
                 w[:npts_seam_own] = 0.0
             flat_z = zmid + w * (target - zmid)
             v3[:, 2] = (1 - flatten) * v3[:, 2] + flatten * flat_z
+            un = unroll_f if p.side == "front" else unroll_b
+            su = _sample_lookup(un, grid, loc)
+            if npts_seam_own:
+                su[:npts_seam_own] = 0.5 * (_sample_lookup(unroll_f, grid, own_seam)
+                                           + _sample_lookup(unroll_b, grid, own_seam))
+            v3[:, 0] = (1 - flatten) * v3[:, 0] + flatten * su
         verts.append(v3)
         gens.append(g3)
         faces.append(tri_g)
