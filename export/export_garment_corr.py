@@ -66,7 +66,7 @@ def export(net: GarmentDiffusionNet, out: str, k: int, K: int, meta: dict) -> No
     os.replace(tmp, out)
 
 
-def parity(net: GarmentDiffusionNet, onnx_path: str, shard_files: list[str]) -> dict:
+def parity(net: GarmentDiffusionNet, onnx_path: str, shard_files: list[str], k_eig: int) -> dict:
     import onnxruntime as ort
     import train_garment_corr as T
     from sdk.body import load_default_body
@@ -79,7 +79,7 @@ def parity(net: GarmentDiffusionNet, onnx_path: str, shard_files: list[str]) -> 
     worst_c, worst_l, rows = 0.0, 0.0, []
     for f in shard_files:
         s = T.load_shard(f)
-        t, _ = T.to_tensors(s, None, swap, augment=False)
+        t, _ = T.to_tensors(s, None, swap, augment=False, k_eig=k_eig)
         with torch.no_grad():
             c_t, l_t = net(*[t[n] for n in INPUT_NAMES])
         feeds = {n: t[n].numpy() for n in INPUT_NAMES}
@@ -100,7 +100,7 @@ def main(argv=None):
     ap.add_argument("--out", default="sdk/models/garment_corr.onnx")
     ap.add_argument("--check", default="data_gen/garments/val", help="folder of shards for the parity check")
     ap.add_argument("--n-check", type=int, default=3)
-    ap.add_argument("--k-eig", type=int, default=128)
+    ap.add_argument("--k-eig", type=int, default=None, help="default: the checkpoint's k_eig")
     ap.add_argument("--n-neighbors", type=int, default=8)
     ap.add_argument("--tol", type=float, default=1e-4)
     a = ap.parse_args(argv)
@@ -109,6 +109,7 @@ def main(argv=None):
     from sdk.correspond.features import NOMINAL_HEIGHT
 
     net, ck = load_model(a.ckpt)
+    a.k_eig = a.k_eig or int(ck.get("k_eig", 128))
     body = load_default_body()
     meta = dict(model="GarmentDiffusionNet", config=net.config, k_eig=a.k_eig, n_neighbors=a.n_neighbors,
                 nominal_height=NOMINAL_HEIGHT, part_names=list(body.joint_names), inputs=INPUT_NAMES,
@@ -118,7 +119,7 @@ def main(argv=None):
     export(net, a.out, a.k_eig, a.n_neighbors, meta)
     size = os.path.getsize(a.out)
     files = sorted(glob.glob(os.path.join(a.check, "*.npz")))[: a.n_check]
-    rep = parity(net, a.out, files) if files else dict(max_diff_canonical=None, meshes=[])
+    rep = parity(net, a.out, files, a.k_eig) if files else dict(max_diff_canonical=None, meshes=[])
     rep.update(onnx=a.out, bytes=size, step=meta["trained_steps"])
     print(json.dumps(rep, indent=1))
     if files and (rep["max_diff_canonical"] > a.tol or rep["max_diff_logits"] > a.tol):

@@ -42,7 +42,7 @@ def results(body):
 def test_model_file_and_metadata():
     m = load_model(DEFAULT_MODEL_PATH, threads=1)
     assert DEFAULT_MODEL_PATH.stat().st_size < 20_000_000
-    assert m.k_eig == 128 and m.n_neighbors == 8
+    assert m.k_eig == 64 and m.n_neighbors == 8
     assert len(m.config["part_names"]) == 24
 
 

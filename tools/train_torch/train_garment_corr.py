@@ -47,15 +47,17 @@ def load_shard(path: str) -> dict:
     return out
 
 
-def to_tensors(s: dict, rng: np.random.Generator | None, swap: np.ndarray, augment: bool):
-    """Shard -> model inputs and targets, with optional yaw / scale / mirror augmentation."""
+def to_tensors(s: dict, rng: np.random.Generator | None, swap: np.ndarray, augment: bool, k_eig: int | None = None):
+    """Shard -> model inputs and targets, with optional yaw / scale / mirror augmentation.
+
+    k_eig: use only the first k eigenpairs (exactly the smaller basis of the same problem)."""
     xn, _, _ = normalize_positions(s["vertices"])
     nrm = s["normals"].astype(np.float64)
     can = s["canonical"].astype(np.float64)
     part = s["part"].astype(np.int64)
     mass = s["mass"].astype(np.float64)
-    evals = s["evals"].astype(np.float64)
-    evecs = s["evecs"].astype(np.float32)
+    evals = s["evals"][:k_eig].astype(np.float64)
+    evecs = s["evecs"][:, :k_eig].astype(np.float32)
     wx = s["grad_wx"].astype(np.float64)
     wy = s["grad_wy"].astype(np.float64)
     if augment:
@@ -101,12 +103,12 @@ def loss_fn(pred_can, logits, tgt, mass, height, w_part):
 
 
 @torch.no_grad()
-def evaluate(net, files, height, swap):
+def evaluate(net, files, height, swap, k_eig=None):
     net.eval()
     rows = []
     for f in files:
         s = load_shard(f)
-        t, tgt = to_tensors(s, None, swap, augment=False)
+        t, tgt = to_tensors(s, None, swap, augment=False, k_eig=k_eig)
         can, logits = forward_train(net, t)
         err = (can - tgt["canonical"]).norm(dim=1) / height
         acc = (logits.argmax(1) == tgt["part"]).float().mean()
@@ -124,12 +126,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default="data_gen/garments")
     ap.add_argument("--run", default="runs/garment_corr")
-    ap.add_argument("--epochs", type=int, default=24)
+    ap.add_argument("--epochs", type=int, default=7)
     ap.add_argument("--steps-per-epoch", type=int, default=1200)
     ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--width", type=int, default=96)
+    ap.add_argument("--width", type=int, default=64)
     ap.add_argument("--blocks", type=int, default=4)
     ap.add_argument("--w-part", type=float, default=0.1)
+    ap.add_argument("--k-eig", type=int, default=64, help="eigenpairs used (<= the shards' 128)")
+    ap.add_argument("--size-power", type=float, default=0.5,
+                    help="draw shards with probability ~ N^-p (p=0: uniform; p>0 favours small meshes, "
+                         "cheaper steps)")
     ap.add_argument("--n-val", type=int, default=44)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
@@ -171,10 +177,11 @@ def main(argv=None):
 
     def save(path):
         torch.save(dict(model=net.state_dict(), opt=opt.state_dict(), step=step, epoch=epoch, best=best,
-                        config=net.config, height=height), path + ".tmp")
+                        config=net.config, height=height, k_eig=a.k_eig), path + ".tmp")
         os.replace(path + ".tmp", path)
 
     t_start = time.time()
+    sizes: dict[str, int] = {}
     while epoch < a.epochs:
         files = sorted(glob.glob(os.path.join(a.data, "train", "*.npz")))
         if len(files) < a.min_train_files and len(files) < a.steps_per_epoch:
@@ -182,12 +189,17 @@ def main(argv=None):
             time.sleep(60)
             continue
         rng = np.random.default_rng(a.seed * 100003 + epoch)
-        order = rng.permutation(len(files))
+        for f in files:
+            if f not in sizes:
+                with np.load(f) as z:
+                    sizes[f] = int(z["mass"].shape[0])
+        w = np.array([sizes[f] for f in files], float) ** -a.size_power
         n_this = min(a.steps_per_epoch, len(files))
+        order = rng.choice(len(files), size=n_this, replace=False, p=w / w.sum())
         acc = dict(loss=0.0, can=0.0, part=0.0, n=0, t=time.time())
         for j in range(n_this):
             s = load_shard(files[order[j]])
-            t, tgt = to_tensors(s, rng, swap, augment=True)
+            t, tgt = to_tensors(s, rng, swap, augment=True, k_eig=a.k_eig)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             can, logits = forward_train(net, t)
@@ -197,9 +209,9 @@ def main(argv=None):
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
             step += 1
-            acc["loss"] += float(loss)
-            acc["can"] += float(l_can)
-            acc["part"] += float(l_part)
+            acc["loss"] += loss.item()
+            acc["can"] += l_can.item()
+            acc["part"] += l_part.item()
             acc["n"] += 1
             if step % 50 == 0:
                 n = acc["n"]
@@ -215,7 +227,7 @@ def main(argv=None):
         epoch += 1
         val_files = sorted(glob.glob(os.path.join(a.data, "val", "*.npz")))
         val_sub = val_files[: a.n_val]
-        ev = evaluate(net, val_sub, height, swap)
+        ev = evaluate(net, val_sub, height, swap, a.k_eig)
         rec = dict(kind="val", step=step, epoch=epoch, **ev, elapsed_h=(time.time() - t_start) / 3600)
         log.write(json.dumps(rec) + "\n")
         log.flush()
