@@ -182,7 +182,9 @@ def main(argv=None):
 
     t_start = time.time()
     sizes: dict[str, int] = {}
-    while epoch < a.epochs:
+    # the schedule is in steps (epochs x steps-per-epoch); a pass ("epoch") over a still-growing
+    # dataset may be shorter than steps-per-epoch
+    while step < total:
         files = sorted(glob.glob(os.path.join(a.data, "train", "*.npz")))
         if len(files) < a.min_train_files and len(files) < a.steps_per_epoch:
             print(f"{len(files)} training shards so far; waiting for {a.min_train_files}", flush=True)
@@ -198,6 +200,8 @@ def main(argv=None):
         order = rng.choice(len(files), size=n_this, replace=False, p=w / w.sum())
         acc = dict(loss=0.0, can=0.0, part=0.0, n=0, t=time.time())
         for j in range(n_this):
+            if step >= total:
+                break
             s = load_shard(files[order[j]])
             t, tgt = to_tensors(s, rng, swap, augment=True, k_eig=a.k_eig)
             for g in opt.param_groups:
