@@ -53,13 +53,14 @@ def make_shard(body, split, idx, seed, category, cats, out_dir, opt):
     meta = dict(g.meta, split=split, index=idx, n_vertices=int(len(g.vertices)), n_faces=int(len(g.faces)),
                 gen_seconds=t1 - t0, op_seconds=t2 - t1, n_components=ops.n_components)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, vertices=g.vertices, faces=g.faces, canonical=g.canonical, part=g.part,
+    tmp = path + ".tmp"  # not *.npz: readers glob for *.npz while shards are being written
+    with open(tmp, "wb") as fh:
+        np.savez(fh, vertices=g.vertices, faces=g.faces, canonical=g.canonical, part=g.part,
              face_id=g.face_id, bary=g.bary, uv=g.uv, piece=g.piece,
              mass=ops.mass.astype(np.float32), evals=ops.evals.astype(np.float32),
              evecs=ops.evecs.astype(np.float16), normals=ops.normals.astype(np.float32),
              grad_idx=ops.grad_idx.astype(np.int32), grad_wx=ops.grad_wx.astype(np.float32),
-             grad_wy=ops.grad_wy.astype(np.float32), meta=np.array(gs.meta_json(meta)))
+                 grad_wy=ops.grad_wy.astype(np.float32), meta=np.array(gs.meta_json(meta)))
     os.replace(tmp, path)
     return meta
 
@@ -70,7 +71,8 @@ def main(argv=None):
     ap.add_argument("--n-train", type=int, default=1200)
     ap.add_argument("--n-val", type=int, default=165)
     ap.add_argument("--first-train", type=int, default=300)
-    ap.add_argument("--k-eig", type=int, default=128)
+    ap.add_argument("--k-eig", type=int, default=128,
+                    help="eigenpairs stored (the first 350 shards of the shipped run have 128, the rest 64)")
     a = ap.parse_args(argv)
     body = load_default_body()
     opt = OperatorOptions(k_eig=a.k_eig)
