@@ -56,10 +56,10 @@ def make_shard(body, split, idx, seed, category, cats, out_dir, opt):
     tmp = path + ".tmp"  # not *.npz: readers glob for *.npz while shards are being written
     with open(tmp, "wb") as fh:
         np.savez(fh, vertices=g.vertices, faces=g.faces, canonical=g.canonical, part=g.part,
-             face_id=g.face_id, bary=g.bary, uv=g.uv, piece=g.piece,
-             mass=ops.mass.astype(np.float32), evals=ops.evals.astype(np.float32),
-             evecs=ops.evecs.astype(np.float16), normals=ops.normals.astype(np.float32),
-             grad_idx=ops.grad_idx.astype(np.int32), grad_wx=ops.grad_wx.astype(np.float32),
+                 face_id=g.face_id, bary=g.bary, uv=g.uv, piece=g.piece,
+                 mass=ops.mass.astype(np.float32), evals=ops.evals.astype(np.float32),
+                 evecs=ops.evecs.astype(np.float16), normals=ops.normals.astype(np.float32),
+                 grad_idx=ops.grad_idx.astype(np.int32), grad_wx=ops.grad_wx.astype(np.float32),
                  grad_wy=ops.grad_wy.astype(np.float32), meta=np.array(gs.meta_json(meta)))
     os.replace(tmp, path)
     return meta

@@ -185,7 +185,7 @@ def main(argv=None):
     # the schedule is in steps (epochs x steps-per-epoch); a pass ("epoch") over a still-growing
     # dataset may be shorter than steps-per-epoch
     while step < total:
-        files = sorted(glob.glob(os.path.join(a.data, "train", "*.npz")))
+        files = sorted(f for f in glob.glob(os.path.join(a.data, "train", "*.npz")) if ".tmp" not in f)
         if len(files) < a.min_train_files and len(files) < a.steps_per_epoch:
             print(f"{len(files)} training shards so far; waiting for {a.min_train_files}", flush=True)
             time.sleep(60)
@@ -202,7 +202,11 @@ def main(argv=None):
         for j in range(n_this):
             if step >= total:
                 break
-            s = load_shard(files[order[j]])
+            try:
+                s = load_shard(files[order[j]])
+            except (OSError, ValueError, KeyError) as e:  # a shard being rewritten: skip it, say so
+                print(f"skipping unreadable shard {files[order[j]]}: {e}", flush=True)
+                continue
             t, tgt = to_tensors(s, rng, swap, augment=True, k_eig=a.k_eig)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
