@@ -66,13 +66,32 @@ def eval_shard(path, body, oracle, index, opt):
     _, bp, _, _ = index.query(Vb)
     b_mee = float(np.linalg.norm(bp - gt, axis=1).mean() / H)
     b_mge = float(oracle.between(bp, gt).mean() / H)
+    # baseline with the network's information (no body frame): bbox-centred on the proxy, then
+    # translation-only ICP onto the rest proxy, then nearest point
+    ip = icp_translate(V, index, pc)
+    i_mee = float(np.linalg.norm(ip - gt, axis=1).mean() / H)
+    i_mge = float(oracle.between(ip, gt).mean() / H)
     part_acc = float((c.part_pred == d["part"]).mean())
     return dict(file=os.path.basename(path), category=meta["category"], n=int(len(V)), mee=mee,
-                mee_raw=mee_raw, mge=mge, base_mee=b_mee, base_mge=b_mge, part_acc=part_acc,
+                mee_raw=mee_raw, mge=mge, base_mee=b_mee, base_mge=b_mge, icp_mee=i_mee, icp_mge=i_mge,
+                part_acc=part_acc,
                 facing=c.facing, seconds=dt, seam_mode=meta["seam_mode"], flatten=meta["flatten"])
 
 
-def summarize(rows, keys=("mee", "mge", "base_mee", "base_mge", "part_acc")):
+def icp_translate(V, index, proxy_vertices, iters: int = 30):
+    """Nearest points on the proxy after aligning the garment by translation only (ICP)."""
+    lo, hi = proxy_vertices.min(0), proxy_vertices.max(0)
+    P = V - 0.5 * (V.min(0) + V.max(0)) + 0.5 * (lo + hi)
+    for _ in range(iters):
+        _, q, _, _ = index.query(P)
+        step = (q - P).mean(0)
+        P = P + step
+        if np.linalg.norm(step) < 1e-4:
+            break
+    return index.query(P)[1]
+
+
+def summarize(rows, keys=("mee", "mge", "base_mee", "base_mge", "icp_mee", "icp_mge", "part_acc")):
     return {k: float(np.mean([r[k] for r in rows])) for k in keys} | {"n": len(rows)}
 
 
@@ -193,17 +212,21 @@ def main(argv=None):
 
     print(f"model {model.path.name}: {model.config.get('trained_steps')} steps, val MEE at export "
           f"{model.config.get('val_mee', float('nan')):.4f}")
-    print(f"{'category':16s} {'held':>4s} {'n':>3s} {'MEE':>7s} {'MGE':>7s} | {'base MEE':>8s} {'base MGE':>8s} | part acc")
+    print("baselines: 'placed' = garment in its true body frame (pelvis at origin), x/z-centred, nearest "
+          "proxy point (an oracle the runtime does not have); 'icp' = bbox-centred on the proxy, "
+          "translation-only ICP, nearest point (same information as the network)")
+    print(f"{'category':16s} {'held':>4s} {'n':>3s} {'MEE':>7s} {'MGE':>7s} | {'placed MEE':>10s} {'MGE':>7s} | "
+          f"{'icp MEE':>7s} {'MGE':>7s} | part acc")
     for c in sorted(by_cat):
         s = res["per_category"][c]
         print(f"{c:16s} {'yes' if c in HELD_OUT else '':>4s} {s['n']:3d} {s['mee']:7.4f} {s['mge']:7.4f} | "
-              f"{s['base_mee']:8.4f} {s['base_mge']:8.4f} | {s['part_acc']:.3f}")
+              f"{s['base_mee']:10.4f} {s['base_mge']:7.4f} | {s['icp_mee']:7.4f} {s['icp_mge']:7.4f} | {s['part_acc']:.3f}")
     for lab, key in (("seen categories", "seen_categories"), ("held-out categories", "held_out_categories"),
                      ("overall", "overall")):
         s = res[key]
         if s["n"]:
-            print(f"{lab:21s} {s['n']:3d} {s['mee']:7.4f} {s['mge']:7.4f} | {s['base_mee']:8.4f} {s['base_mge']:8.4f} | "
-                  f"{s['part_acc']:.3f}")
+            print(f"{lab:21s} {s['n']:3d} {s['mee']:7.4f} {s['mge']:7.4f} | {s['base_mee']:10.4f} {s['base_mge']:7.4f} | "
+                  f"{s['icp_mee']:7.4f} {s['icp_mge']:7.4f} | {s['part_acc']:.3f}")
     print(f"goals: MGE <= 0.06, MEE <= 0.04 (overall)")
     print(f"facing: as-given kept on {as_given_ok:.1%} of {len(rows)}; turned garments detected on "
           f"{turned_ok:.1%} of {len(fac)}")
