@@ -16,6 +16,8 @@ Inputs (float32 unless noted):
 Outputs:
     canonical (N, 3)    canonical proxy coordinate, metres
     part_logits (N, P)  logits over the proxy's body parts
+    facing_logit (1,)   > 0: the garment looks turned away (faces -z); area-weighted vote of all
+                        vertices, trained on garments turned by 180 degrees about y
 """
 from __future__ import annotations
 
@@ -77,6 +79,7 @@ class GarmentDiffusionNet(nn.Module):
         self.inp = nn.Linear(c_in, width)
         self.blocks = nn.ModuleList([DiffusionBlock(width, dropout, seed_index=i) for i in range(n_blocks)])
         self.head = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 3 + n_parts))
+        self.facing = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 1))
         self.register_buffer("out_scale", torch.tensor(float(out_scale)))
         self.n_parts = n_parts
 
@@ -84,17 +87,19 @@ class GarmentDiffusionNet(nn.Module):
         x = self.inp(features)
         for b in self.blocks:
             x = b(x, mass, evals, evecs, grad_idx, grad_wx, grad_wy)
-        return self._out(x)
+        return self._out(x, mass)
 
     def forward_sparse(self, features, mass, evals, evecs, Gx, Gy):
         x = self.inp(features)
         for b in self.blocks:
             x = b.forward_sparse(x, mass, evals, evecs, Gx, Gy)
-        return self._out(x)
+        return self._out(x, mass)
 
-    def _out(self, x):
+    def _out(self, x, mass):
         y = self.head(x)
-        return y[:, :3] * self.out_scale, y[:, 3:]
+        w = (mass / mass.sum()).unsqueeze(1)
+        facing = (w * self.facing(x)).sum(0)  # (1,)
+        return y[:, :3] * self.out_scale, y[:, 3:], facing
 
 
 def sparse_gradients(grad_idx: torch.Tensor, grad_wx: torch.Tensor, grad_wy: torch.Tensor):

@@ -47,10 +47,12 @@ def load_shard(path: str) -> dict:
     return out
 
 
-def to_tensors(s: dict, rng: np.random.Generator | None, swap: np.ndarray, augment: bool, k_eig: int | None = None):
+def to_tensors(s: dict, rng: np.random.Generator | None, swap: np.ndarray, augment: bool, k_eig: int | None = None,
+               turn: bool = False):
     """Shard -> model inputs and targets, with optional yaw / scale / mirror augmentation.
 
-    k_eig: use only the first k eigenpairs (exactly the smaller basis of the same problem)."""
+    k_eig: use only the first k eigenpairs (exactly the smaller basis of the same problem).
+    turn: rotate the input by 180 degrees about y (a garment facing away; labels unchanged)."""
     xn, _, _ = normalize_positions(s["vertices"])
     nrm = s["normals"].astype(np.float64)
     can = s["canonical"].astype(np.float64)
@@ -80,6 +82,9 @@ def to_tensors(s: dict, rng: np.random.Generator | None, swap: np.ndarray, augme
             can[:, 0] *= -1
             part = swap[part]
             wy = -wy  # a reflection flips the handedness of the tangent frame
+    if turn:
+        xn = xn * np.array([-1.0, 1.0, -1.0])
+        nrm = nrm * np.array([-1.0, 1.0, -1.0])
     feats = input_features(xn, nrm)
     t = dict(features=torch.from_numpy(feats), mass=torch.from_numpy(mass.astype(np.float32)),
              evals=torch.from_numpy(evals.astype(np.float32)), evecs=torch.from_numpy(evecs),
@@ -94,7 +99,18 @@ def forward_train(net, t):
     return net.forward_sparse(t["features"], t["mass"], t["evals"], t["evecs"], Gx, Gy)
 
 
-def loss_fn(pred_can, logits, tgt, mass, height, w_part):
+def loss_fn(pred_can, logits, tgt, mass, height, w_part, facing=None, turned=False, w_face=0.0):
+    """Canonical + part loss on a correctly facing garment; on a turned one only the facing term."""
+    l_face = torch.zeros(())
+    if facing is not None and w_face > 0:
+        l_face = Fn.binary_cross_entropy_with_logits(facing, torch.full_like(facing, float(turned)))
+    if turned:
+        return w_face * l_face, torch.zeros(()), torch.zeros(()), l_face
+    l, lc, lp = _loss(pred_can, logits, tgt, mass, height, w_part)
+    return l + w_face * l_face, lc, lp, l_face
+
+
+def _loss(pred_can, logits, tgt, mass, height, w_part):
     w = mass / mass.sum().clamp_min(1e-12)  # area weights: resolution-independent loss
     err = (pred_can - tgt["canonical"]).norm(dim=1) / height
     l_can = (w * err).sum()
@@ -109,16 +125,20 @@ def evaluate(net, files, height, swap, k_eig=None):
     for f in files:
         s = load_shard(f)
         t, tgt = to_tensors(s, None, swap, augment=False, k_eig=k_eig)
-        can, logits = forward_train(net, t)
+        can, logits, face = forward_train(net, t)
+        t2, _ = to_tensors(s, None, swap, augment=False, k_eig=k_eig, turn=True)
+        _, _, face2 = forward_train(net, t2)
         err = (can - tgt["canonical"]).norm(dim=1) / height
         acc = (logits.argmax(1) == tgt["part"]).float().mean()
-        rows.append(dict(category=s["meta"]["category"], mee=float(err.mean()), part_acc=float(acc)))
+        rows.append(dict(category=s["meta"]["category"], mee=float(err.mean()), part_acc=float(acc),
+                         facing_ok=float(face.item() < face2.item()), facing_margin=float(face2.item() - face.item())))
     net.train()
     by = {}
     for r in rows:
         by.setdefault(r["category"], []).append(r["mee"])
     return dict(mee=float(np.mean([r["mee"] for r in rows])) if rows else float("nan"),
                 part_acc=float(np.mean([r["part_acc"] for r in rows])) if rows else float("nan"),
+                facing_acc=float(np.mean([r["facing_ok"] for r in rows])) if rows else float("nan"),
                 per_category={k: float(np.mean(v)) for k, v in sorted(by.items())}, n=len(rows))
 
 
@@ -139,6 +159,11 @@ def main(argv=None):
     ap.add_argument("--n-val", type=int, default=44)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--p-turn", type=float, default=0.3, help="share of steps on a garment turned by 180 deg")
+    ap.add_argument("--w-face", type=float, default=0.2)
+    ap.add_argument("--init", default=None,
+                    help="start from this checkpoint's weights (missing parameters stay initialised), "
+                         "keeping its step count for the schedule; fresh optimizer")
     ap.add_argument("--min-train-files", type=int, default=250,
                     help="wait until the (still generating) dataset has this many training shards")
     ap.add_argument("--threads", type=int, default=1)
@@ -167,6 +192,12 @@ def main(argv=None):
         opt.load_state_dict(ck["opt"])
         step, epoch, best = ck["step"], ck["epoch"], ck["best"]
         print(f"resumed at step {step}, epoch {epoch}, best val MEE {best:.4f}", flush=True)
+    elif a.init:
+        ck = torch.load(a.init, map_location="cpu", weights_only=False)
+        missing, unexpected = net.load_state_dict(ck["model"], strict=False)
+        step, epoch = ck["step"], ck["epoch"]
+        print(f"initialised from {a.init} at step {step}; new parameters: {missing}; unused: {unexpected}",
+              flush=True)
     cfg = dict(vars(a), model=net.config, height=height, started=time.strftime("%Y-%m-%d %H:%M:%S"))
     with open(os.path.join(a.run, "config.json"), "w") as fh:
         json.dump(cfg, fh, indent=1)
@@ -198,7 +229,7 @@ def main(argv=None):
         w = np.array([sizes[f] for f in files], float) ** -a.size_power
         n_this = min(a.steps_per_epoch, len(files))
         order = rng.choice(len(files), size=n_this, replace=False, p=w / w.sum())
-        acc = dict(loss=0.0, can=0.0, part=0.0, n=0, t=time.time())
+        acc = dict(loss=0.0, can=0.0, part=0.0, face=0.0, n=0, nc=0, t=time.time())
         for j in range(n_this):
             if step >= total:
                 break
@@ -207,11 +238,13 @@ def main(argv=None):
             except (OSError, ValueError, KeyError) as e:  # a shard being rewritten: skip it, say so
                 print(f"skipping unreadable shard {files[order[j]]}: {e}", flush=True)
                 continue
-            t, tgt = to_tensors(s, rng, swap, augment=True, k_eig=a.k_eig)
+            turned = bool(rng.random() < a.p_turn)
+            t, tgt = to_tensors(s, rng, swap, augment=True, k_eig=a.k_eig, turn=turned)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            can, logits = forward_train(net, t)
-            loss, l_can, l_part = loss_fn(can, logits, tgt, t["mass"], height, a.w_part)
+            can, logits, face = forward_train(net, t)
+            loss, l_can, l_part, l_face = loss_fn(can, logits, tgt, t["mass"], height, a.w_part, face, turned,
+                                                  a.w_face)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
@@ -220,16 +253,19 @@ def main(argv=None):
             acc["loss"] += loss.item()
             acc["can"] += l_can.item()
             acc["part"] += l_part.item()
+            acc["face"] += l_face.item()
             acc["n"] += 1
+            acc["nc"] += 0 if turned else 1
             if step % 50 == 0:
-                n = acc["n"]
-                rec = dict(kind="train", step=step, epoch=epoch, loss=acc["loss"] / n, mee_w=acc["can"] / n,
-                           ce=acc["part"] / n, lr=lr_at(step), s_per_step=(time.time() - acc["t"]) / n,
+                n, nc = acc["n"], max(acc["nc"], 1)
+                rec = dict(kind="train", step=step, epoch=epoch, loss=acc["loss"] / n, mee_w=acc["can"] / nc,
+                           ce=acc["part"] / nc, face_bce=acc["face"] / n, lr=lr_at(step),
+                           s_per_step=(time.time() - acc["t"]) / n,
                            n_train_files=len(files), elapsed_h=(time.time() - t_start) / 3600)
                 log.write(json.dumps(rec) + "\n")
                 log.flush()
                 print(json.dumps(rec), flush=True)
-                acc = dict(loss=0.0, can=0.0, part=0.0, n=0, t=time.time())
+                acc = dict(loss=0.0, can=0.0, part=0.0, face=0.0, n=0, nc=0, t=time.time())
             if step % 500 == 0:
                 save(ck_last)
         epoch += 1
