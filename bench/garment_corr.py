@@ -6,7 +6,8 @@ plausibility on the GarmentCode samples.
 Accuracy on the held-out synthetic set (other seeds than training; categories in
 HELD_OUT_CATEGORIES never trained on): MEE = mean Euclidean distance between the predicted and
 the true proxy surface point in the canonical proxy, MGE = mean geodesic distance on the
-canonical proxy, both divided by the proxy height.  Baseline in the same run: the garment as
+canonical proxy (on 256 random vertices per garment; MEE uses all), both divided by the proxy
+height.  Baseline in the same run: the garment as
 generated (in the body frame, pelvis at the origin), centred on the proxy's vertical axis, each
 vertex projected to its nearest point on the rest proxy.
 Speed: garment_to_proxy end to end (operators + two network runs for facing + projection) on
@@ -46,7 +47,23 @@ def turn_180(v: np.ndarray) -> np.ndarray:
     return (v - c) * np.array([-1.0, 1.0, -1.0]) + c
 
 
-def eval_shard(path, body, oracle, index, opt):
+def geodesics_to(oracle, b_pts, a_list):
+    """Geodesic distances from each points array in a_list to b_pts (row-wise), with one
+    Dijkstra pass from the nearest proxy vertices of b_pts (shared by all a's)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    _, ib = oracle._tree.query(b_pts)
+    src, inv = np.unique(ib, return_inverse=True)
+    D = dijkstra(oracle.graph, directed=False, indices=src)
+    out = []
+    for a in a_list:
+        _, ia = oracle._tree.query(a)
+        d = D[inv, ia]
+        out.append(np.maximum(d, np.linalg.norm(a - b_pts, axis=1)))
+    return out
+
+
+def eval_shard(path, body, oracle, index, opt, n_geo=256):
     d = np.load(path)
     meta = json.loads(str(d["meta"]))
     V, F = d["vertices"].astype(np.float64), d["faces"].astype(np.int64)
@@ -57,7 +74,6 @@ def eval_shard(path, body, oracle, index, opt):
     dt = time.perf_counter() - t0
     mee = float(np.linalg.norm(c.surface_point - gt, axis=1).mean() / H)
     mee_raw = float(np.linalg.norm(c.canonical - gt, axis=1).mean() / H)
-    mge = float(oracle.between(c.surface_point, gt).mean() / H)
     # baseline: nearest point of the (x/z-centred) garment on the rest proxy
     Vb = V.copy()
     cen = 0.5 * (V.min(0) + V.max(0))
@@ -65,17 +81,19 @@ def eval_shard(path, body, oracle, index, opt):
     Vb[:, [0, 2]] += (0.5 * (pc.min(0) + pc.max(0)) - cen)[[0, 2]]
     _, bp, _, _ = index.query(Vb)
     b_mee = float(np.linalg.norm(bp - gt, axis=1).mean() / H)
-    b_mge = float(oracle.between(bp, gt).mean() / H)
     # baseline with the network's information (no body frame): bbox-centred on the proxy, then
     # translation-only ICP onto the rest proxy, then nearest point
     ip = icp_translate(V, index, pc)
     i_mee = float(np.linalg.norm(ip - gt, axis=1).mean() / H)
-    i_mge = float(oracle.between(ip, gt).mean() / H)
+    # geodesic errors on a fixed random subset of vertices (Dijkstra per source is the cost)
+    sub = np.random.default_rng(0).choice(len(V), size=min(n_geo, len(V)), replace=False)
+    g_net, g_b, g_i = geodesics_to(oracle, gt[sub], [c.surface_point[sub], bp[sub], ip[sub]])
+    mge, b_mge, i_mge = (float(x.mean() / H) for x in (g_net, g_b, g_i))
     part_acc = float((c.part_pred == d["part"]).mean())
     return dict(file=os.path.basename(path), category=meta["category"], n=int(len(V)), mee=mee,
                 mee_raw=mee_raw, mge=mge, base_mee=b_mee, base_mge=b_mge, icp_mee=i_mee, icp_mge=i_mge,
                 part_acc=part_acc,
-                facing=c.facing, seconds=dt, seam_mode=meta["seam_mode"], flatten=meta["flatten"])
+                facing=c.facing, facing_scores=c.facing_scores, seconds=dt, seam_mode=meta["seam_mode"], flatten=meta["flatten"])
 
 
 def icp_translate(V, index, proxy_vertices, iters: int = 30):
@@ -150,11 +168,14 @@ def main(argv=None):
     ap.add_argument("--facing-per-category", type=int, default=3)
     ap.add_argument("--model", default=None)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--cache-dir", default=os.path.join(ROOT, "data_gen", "op_cache"),
+                    help="operator cache for the accuracy runs (the speed run never uses it)")
     ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results", "garment_corr.json"))
     a = ap.parse_args(argv)
     body = load_default_body()
     model = load_model(a.model, a.threads)
-    opt = GarmentCorrOptions(model_path=a.model, threads=a.threads)
+    opt = GarmentCorrOptions(model_path=a.model, threads=a.threads, cache_dir=a.cache_dir)
+    opt_nocache = GarmentCorrOptions(model_path=a.model, threads=a.threads)
     oracle = GeodesicOracle(body.canonical, body.faces)
     index = SurfaceIndex.build(body.canonical, body.faces)
     files = sorted(glob.glob(os.path.join(a.data, "*.npz")))
@@ -176,7 +197,7 @@ def main(argv=None):
             d = np.load(f)
             c = garment_to_proxy(turn_180(d["vertices"].astype(float)), d["faces"], body, opt)
             gt = d["canonical"].astype(float)
-            fac.append(dict(category=cat, detected=c.facing,
+            fac.append(dict(category=cat, detected=c.facing, facing_scores=c.facing_scores,
                             mee=float(np.linalg.norm(c.surface_point - gt, axis=1).mean() / body.height)))
     as_given_ok = float(np.mean([r["facing"] == "as_given" for r in rows])) if rows else float("nan")
     turned_ok = float(np.mean([r["detected"] == "turned_180" for r in fac])) if fac else float("nan")
@@ -189,7 +210,7 @@ def main(argv=None):
         ts, tims = [], []
         for _ in range(3):
             t0 = time.perf_counter()
-            c = garment_to_proxy(d["vertices"], d["faces"], body, opt)
+            c = garment_to_proxy(d["vertices"], d["faces"], body, opt_nocache)
             ts.append(time.perf_counter() - t0)
             tims.append(c.timings)
         speed = dict(n=big["n"], file=big["file"], seconds_median=float(np.median(ts)),

@@ -49,13 +49,14 @@ def test_export_parity_dynamic_n(tmp_path):
                      grad_wy=ops.grad_wy.astype(np.float32))
         t = {k: torch.from_numpy(feeds[k]) for k in INPUT_NAMES}
         with torch.no_grad():
-            c_t, l_t = net(*[t[k] for k in INPUT_NAMES])
+            c_t, l_t, f_t = net(*[t[k] for k in INPUT_NAMES])
             Gx, Gy = sparse_gradients(t["grad_idx"], t["grad_wx"], t["grad_wy"])
-            c_s, _ = net.forward_sparse(t["features"], t["mass"], t["evals"], t["evecs"], Gx, Gy)
-        c_o, l_o = sess.run(list(OUTPUT_NAMES), feeds)
+            c_s, _, _ = net.forward_sparse(t["features"], t["mass"], t["evals"], t["evecs"], Gx, Gy)
+        c_o, l_o, f_o = sess.run(list(OUTPUT_NAMES), feeds)
         assert c_o.shape == (len(v), 3)
         assert np.abs(c_o - c_t.numpy()).max() <= 1e-4
         assert np.abs(l_o - l_t.numpy()).max() <= 1e-4
+        assert f_o.shape == (1,) and abs(float(f_o[0]) - float(f_t[0])) <= 1e-4
         # the sparse training path computes the same function as the exported gather path
         assert np.abs(c_s.numpy() - c_t.numpy()).max() <= 1e-4
 

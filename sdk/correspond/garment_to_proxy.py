@@ -13,9 +13,13 @@ the canonical proxy surface (face id + barycentrics) -> UV through ``body.faces_
 
 Facing: garments arrive upright but not always facing +z.  The network is run on the garment
 as given and turned by 180 degrees about the vertical axis (operators are intrinsic, so only the
-input features change), and the more self-consistent prediction is kept: lower mean distance
-of the predicted canonical points to the proxy surface plus disagreement between the part head
-and the part of the projected point.  ``facing_scores`` records both scores.
+input features change).  Both predictions are usually equally self-consistent (the network maps
+whatever faces +z to the body's front), so the decision uses the model's facing head: an
+area-weighted vote "this garment looks turned away", trained on turned garments.  The turned
+evaluation is kept only if its vote is lower than the as-given one by ``FACING_MARGIN`` (a wrong
+turn is far worse than keeping a front/back-symmetric garment as given).  Models without the
+facing head fall back to the self-consistency score (residual to the proxy surface + part
+disagreement), named as such in ``facing_scores["method"]``.
 """
 from __future__ import annotations
 
@@ -36,8 +40,10 @@ from .operators import OperatorOptions, SpectralOperators, compute_operators
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "garment_corr.onnx"
 INPUT_NAMES = ("features", "mass", "evals", "evecs", "grad_idx", "grad_wx", "grad_wy")
 
-# weight of the part-agreement term in the facing score (residuals are height-normalised)
+# weight of the part-agreement term in the fallback facing score (residuals are height-normalised)
 _FACING_PART_WEIGHT = 0.05
+# logit margin by which the turned evaluation's facing vote must win (chosen on validation)
+FACING_MARGIN = 1.0
 # residual (m) at which the confidence drops to 1/e
 _CONF_RESIDUAL = 0.03
 
@@ -67,7 +73,7 @@ class GarmentCorrespondence:
     part_pred (N,) int64 the part head's own argmax
     confidence (N,) f64  in [0,1]: part probability x exp(-residual / 3 cm)
     facing str           "as_given" or "turned_180" (the evaluation that was kept)
-    facing_scores dict   {"as_given": score, "turned_180": score} (lower is better)
+    facing_scores dict   method used and the two evaluations' facing votes / scores
     timings dict         seconds per step
     model str            model file name
     """
@@ -118,18 +124,22 @@ class GarmentCorrModel:
         names = [i.name for i in self.session.get_inputs()]
         if tuple(names) != INPUT_NAMES:
             raise ModelFileError(f"{path}: unexpected model inputs {names}, expected {list(INPUT_NAMES)}")
+        self.has_facing = "facing_logit" in [o.name for o in self.session.get_outputs()]
         self.path = path
         self.k_eig = int(self.config["k_eig"])
         self.n_neighbors = int(self.config["n_neighbors"])
 
-    def run(self, features: np.ndarray, ops: SpectralOperators) -> tuple[np.ndarray, np.ndarray]:
-        """features (N,6) f32 -> canonical (N,3) f64 m, part logits (N,P) f64."""
+    def run(self, features: np.ndarray, ops: SpectralOperators):
+        """features (N,6) f32 -> canonical (N,3) f64 m, part logits (N,P) f64, facing logit
+        (float, > 0 = looks turned away; None if the model has no facing head)."""
         feeds = dict(features=features.astype(np.float32), mass=ops.mass.astype(np.float32),
                      evals=ops.evals.astype(np.float32), evecs=ops.evecs.astype(np.float32),
                      grad_idx=ops.grad_idx.astype(np.int64), grad_wx=ops.grad_wx.astype(np.float32),
                      grad_wy=ops.grad_wy.astype(np.float32))
-        can, logits = self.session.run(["canonical", "part_logits"], feeds)
-        return can.astype(np.float64), logits.astype(np.float64)
+        names = ["canonical", "part_logits"] + (["facing_logit"] if self.has_facing else [])
+        out = self.session.run(names, feeds)
+        facing = float(out[2][0]) if self.has_facing else None
+        return out[0].astype(np.float64), out[1].astype(np.float64), facing
 
 
 _MODELS: dict[tuple, GarmentCorrModel] = {}
@@ -159,7 +169,7 @@ def _softmax(z: np.ndarray) -> np.ndarray:
 
 
 def _evaluate(model, xn, normals, ops, index, body):
-    can, logits = model.run(input_features(xn, normals), ops)
+    can, logits, facing = model.run(input_features(xn, normals), ops)
     dist, pt, face, bary = index.query(can)
     corner = body.faces[face, np.argmax(bary, 1)]
     part = body.vertex_part24[corner].astype(np.int64)
@@ -168,7 +178,7 @@ def _evaluate(model, xn, normals, ops, index, body):
     agree = float((part_pred == part).mean())
     score = float(dist.mean() / body.height) + _FACING_PART_WEIGHT * (1.0 - agree)
     return dict(can=can, dist=dist, pt=pt, face=face, bary=bary, part=part, part_pred=part_pred,
-                pmax=prob.max(1), score=score)
+                pmax=prob.max(1), score=score, facing=facing)
 
 
 def garment_to_proxy(vertices, faces, body=None, options: GarmentCorrOptions | None = None
@@ -204,12 +214,25 @@ def garment_to_proxy(vertices, faces, body=None, options: GarmentCorrOptions | N
         flip = np.array([-1.0, 1.0, -1.0])
         cands["turned_180"] = _evaluate(model, xn * flip, ops.normals * flip, ops, index, body)
     timings["network_and_projection"] = time.perf_counter() - t0
-    facing = min(cands, key=lambda k: cands[k]["score"])
+    scores = {}
+    facing = "as_given"
+    if "turned_180" in cands:
+        a, b = cands["as_given"], cands["turned_180"]
+        if model.has_facing:
+            scores = {"method": "facing head", "as_given": a["facing"], "turned_180": b["facing"],
+                      "margin": FACING_MARGIN}
+            if a["facing"] - b["facing"] > FACING_MARGIN:
+                facing = "turned_180"
+        else:
+            scores = {"method": "residual (fallback: model has no facing head)", "as_given": a["score"],
+                      "turned_180": b["score"]}
+            if b["score"] < a["score"]:
+                facing = "turned_180"
     c = cands[facing]
     uv = np.einsum("nk,nkc->nc", c["bary"], body.uv[body.faces_uv[c["face"]]])
     conf = c["pmax"] * np.exp(-c["dist"] / _CONF_RESIDUAL)
     return GarmentCorrespondence(
         face_id=c["face"].astype(np.int64), bary=c["bary"], uv=uv, canonical=c["can"],
         surface_point=c["pt"], part=c["part"], part_pred=c["part_pred"].astype(np.int64),
-        confidence=conf, facing=facing, facing_scores={k: d["score"] for k, d in cands.items()},
+        confidence=conf, facing=facing, facing_scores=scores,
         timings=timings, model=model.path.name)
