@@ -17,8 +17,9 @@ from sdk.errors import InvalidMeshError, ModelFileError
 
 FIX = os.path.join(os.path.dirname(__file__), "data", "garment_corr_fixtures.npz")
 # per-garment MEE (height-normalised) the shipped model must stay under on the fixtures
-MEE_MAX = 0.08
-MEE_MEAN_MAX = 0.06
+# (measured with the shipped model: tshirt 0.013, tank 0.015, skirt_flared 0.027)
+MEE_MAX = 0.05
+MEE_MEAN_MAX = 0.03
 
 
 def fixtures():
@@ -86,15 +87,20 @@ def test_correspondence_save_load(tmp_path, results):
     assert d.facing == c.facing and d.facing_scores == c.facing_scores
 
 
-def test_turned_garment_is_detected(body):
-    g = fixtures()[0]  # t-shirt: front neckline lower than the back one
+@pytest.mark.parametrize("i", [0, 1, 2])
+def test_turned_garment_is_detected(body, i):
+    g = fixtures()[i]
     v = g["vertices"]
     cen = 0.5 * (v.min(0) + v.max(0))
     turned = (v - cen) * np.array([-1.0, 1.0, -1.0]) + cen
     c = garment_to_proxy(turned, g["faces"], body, GarmentCorrOptions(threads=1))
     assert c.facing == "turned_180", c.facing_scores
+    assert c.facing_scores["method"] == "facing head"
     mee = np.linalg.norm(c.surface_point - g["canonical"], axis=1).mean() / body.height
     assert mee < MEE_MAX
+    # without detection the turned garment maps its back onto the body's front
+    c0 = garment_to_proxy(turned, g["faces"], body, GarmentCorrOptions(threads=1, detect_facing=False))
+    assert np.linalg.norm(c0.surface_point - g["canonical"], axis=1).mean() / body.height > 2 * mee
 
 
 def test_bad_inputs(body, tmp_path):
