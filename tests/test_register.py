@@ -9,7 +9,8 @@ from sdk.body.model import rodrigues
 from sdk.errors import InvalidMeshError, ModelFileError, OptionsError, RegistrationError
 from sdk.solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit,
                                 fit_inside_garment, fit_to_character)
-from sdk.solve.register.geom import MeshProjector, project_to_triangles, uniform_laplacian
+from sdk.geometry import SurfaceIndex, closest_point_on_triangles
+from sdk.solve.register.geom import surface_pairs, uniform_laplacian
 from sdk.solve.register.limits import joint_limits, limit_penalty
 from sdk.solve.register.optim import NLOPT_RESULTS, Objective, Priors, run_lbfgs
 from sdk.solve.register.synthetic import (corrupt_correspondences, make_character, make_garment,
@@ -119,12 +120,16 @@ def test_objective_gradient_through_body(body):
 # ---- geometry -----------------------------------------------------------------------------
 
 def test_projection_matches_brute_force(body):
+    """The closest points the fits pair with (SurfaceIndex rebuilt on the posed proxy, as for a
+    moving proxy) are the exact brute-force ones."""
     rng = np.random.default_rng(2)
-    pts = body.v_template[rng.integers(0, body.V, 50)] + rng.normal(scale=0.03, size=(50, 3))
-    f, b, q, d2 = MeshProjector(body.v_template, body.faces).query(pts)
-    T = body.v_template[body.faces]
-    brute = np.array([project_to_triangles(np.repeat(p[None], len(T), 0), T[:, 0], T[:, 1],
-                                           T[:, 2])[2].min() for p in pts])
+    verts = body.forward(rng.normal(scale=0.2, size=(body.J, 3))).vertices
+    pts = verts[rng.integers(0, body.V, 50)] + rng.normal(scale=0.03, size=(50, 3))
+    f, b, q, d2 = surface_pairs(SurfaceIndex.build(verts, body.faces), pts)
+    T = verts[body.faces]
+    brute = np.array([np.min(np.sum((closest_point_on_triangles(
+        np.repeat(p[None], len(T), 0), T[:, 0], T[:, 1], T[:, 2])[0] - p) ** 2, axis=1))
+        for p in pts])
     np.testing.assert_allclose(d2, brute, rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.einsum("nk,nkc->nc", b, T[f]), q, atol=1e-12)
     assert np.all(b >= -1e-12) and np.allclose(b.sum(1), 1)

@@ -26,12 +26,14 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ...errors import InvalidMeshError, OptionsError
-from .geom import (MeshProjector, boundary_vertices, face_normals, uniform_laplacian,
-                   vertex_normals)
+from ...geometry import SurfaceIndex
+from ...mesh import vertex_normals
+from ...results import hash_arrays
+from .geom import boundary_vertices, surface_pairs, uniform_laplacian, unit_face_normals
 from .init import init_pose_by_parts, robust_similarity, root_alignment
 from .limits import joint_limits
 from .optim import Objective, Priors, diag_scales, run_lbfgs, whitening
-from .results import ProxyDFit, ProxyFit, array_hash, options_hash
+from .results import ProxyDFit, ProxyFit
 from .terms import (CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenaltyTerm,
                     PairedPlaneTerm, bary_matrix, pairing_directions, selection_matrix)
 
@@ -233,28 +235,23 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
                               corr, _schedule(opt.corres_sigma))
 
     # 4. + bidirectional point-to-surface distances, ICP-style rounds
-    char_proj = MeshProjector(cv, cf, dense=True)
-    char_fn = face_normals(cv, cf)
+    char_index_s = SurfaceIndex.build(cv, cf)
+    char_fn = unit_face_normals(cv, cf)
     b2s_pts = cv if len(cv) <= opt.n_b2s else cv[np.sort(rng.choice(len(cv), opt.n_b2s,
                                                                      replace=False))]
     s2b_sub = np.arange(V) if V <= opt.n_s2b else np.sort(rng.choice(V, opt.n_s2b, replace=False))
-    proxy_proj = None
 
     def pair_terms(params, s2b_idx):
-        nonlocal proxy_proj
         verts = body.forward(params["pose"], params["betas"], params["transl"],
                              params["displacement"], params["scale"]).vertices
-        if proxy_proj is None:
-            proxy_proj = MeshProjector(verts, body.faces)
-        else:
-            proxy_proj.update(verts)
-        fidx, fb, q, d2 = proxy_proj.query(b2s_pts)
+        # the proxy moved since the last round: a fresh index (~25 ms) is cheaper than tracking it
+        fidx, fb, q, d2 = surface_pairs(SurfaceIndex.build(verts, body.faces), b2s_pts)
         wb, thr_b = _trim_weights(np.sqrt(d2), np.ones(len(b2s_pts)), opt.trim, opt.trim_min)
-        nb = pairing_directions(q, b2s_pts, face_normals(verts, body.faces[fidx]))
+        nb = pairing_directions(q, b2s_pts, unit_face_normals(verts, body.faces[fidx]))
         b2s = PairedPlaneTerm(S=bary_matrix(body.faces, fidx, fb, V), targets=b2s_pts,
                               normals=nb, weight=wb, mu=opt.icp_mu)
         p = verts[s2b_idx]
-        cfid, _, cq, d2s = char_proj.query(p)
+        cfid, _, cq, d2s = surface_pairs(char_index_s, p)
         ws, thr_s = _trim_weights(np.sqrt(d2s), np.ones(len(s2b_idx)), opt.trim, opt.trim_min)
         ns = pairing_directions(p, cq, char_fn[cfid])
         s2b = PairedPlaneTerm(S=selection_matrix(s2b_idx, V), targets=cq, normals=ns, weight=ws,
@@ -311,8 +308,8 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
                                   params["scale"]).vertices))))
     return ProxyDFit(theta_b=params["pose"], beta_b=params["betas"], d=d, s=params["scale"],
                      transl=params["transl"], stats=stats,
-                     input_hash=array_hash(cv, cf, char_index, face_id, bary, w),
-                     options_hash=options_hash(asdict(opt)))
+                     input_hash=hash_arrays(cv, cf, char_index, face_id, bary, w),
+                     options_hash=hash_arrays(asdict(opt)))
 
 
 # ---- proxy inside a garment ---------------------------------------------------------------
@@ -320,7 +317,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
 def _orient_normals(gv, gf, targets_posed):
     """Outward unit face normals of the garment: flip a connected component's winding when most
     of its vertices' normals point towards the matched proxy points instead of away."""
-    fn = face_normals(gv, gf)
+    fn = unit_face_normals(gv, gf)
     e = gf[:, [0, 1, 1, 2]].reshape(-1, 2)
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(gv), len(gv)))
     n_comp, vlab = connected_components(adj, directed=False)
@@ -351,7 +348,7 @@ def _arm_pose(body, params, part, w):
 
 def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
                           pair_radius=0.12, boundary_clearance=0.02, min_facing=0.2,
-                          projector=None, boundary_tree=None):
+                          surface_index=None, boundary_tree=None):
     """Which covered proxy vertices lie in front of (outside) the garment.
 
     Each covered proxy vertex is paired with its nearest garment face; a pair counts only if it
@@ -359,10 +356,11 @@ def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
     and facing the same way as the proxy there (garment outward normal . proxy normal >
     ``min_facing``) — which rejects the sleeve's inner side seen from the torso in an armpit,
     or the other leg in a crotch. The signed distance is to the plane of that face (> 0 =
-    outside). Returns (sd (M,), valid (M,) bool, face (M,)) for the covered vertices."""
-    proj = projector or MeshProjector(gv, gf, dense=True)
+    outside). ``surface_index``: a prebuilt SurfaceIndex of the garment (gv, gf), reused across
+    rounds. Returns (sd (M,), valid (M,) bool, face (M,)) for the covered vertices."""
+    index = SurfaceIndex.build(gv, gf) if surface_index is None else surface_index
     p = proxy_vertices[covered]
-    fid, _, q, d2 = proj.query(p)
+    fid, _, q, d2 = surface_pairs(index, p)
     sd = np.einsum("ij,ij->i", p - gv[gf[fid, 0]], outward[fid])
     npx = vertex_normals(proxy_vertices, proxy_faces)[covered]
     valid = (np.sqrt(d2) <= pair_radius) & (np.einsum("ij,ij->i", npx, outward[fid]) > min_facing)
@@ -421,7 +419,7 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
     covered = np.where(dcov <= opt.cover_radius)[0]
     verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
     outward, n_flipped = _orient_normals(gv, gf, S @ verts)
-    gproj = MeshProjector(gv, gf, k=4, dense=True)
+    gproj = SurfaceIndex.build(gv, gf)
     bnd = boundary_vertices(gf, len(gv))
     btree = cKDTree(gv[bnd]) if bnd.any() else None
 
@@ -459,5 +457,5 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
                  max_outside_m=float(max(sd[valid].max(), 0.0)) if valid.any() else 0.0,
                  flipped_components=n_flipped)
     return ProxyFit(theta_c=params["pose"], beta_c=params["betas"], transl=params["transl"],
-                    stats=stats, input_hash=array_hash(gv, gf, face_id, bary, w),
-                    options_hash=options_hash(asdict(opt)))
+                    stats=stats, input_hash=hash_arrays(gv, gf, face_id, bary, w),
+                    options_hash=hash_arrays(asdict(opt)))

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geom import vertex_faces, vertex_normals
+from ...mesh import vertex_normals
 from .limits import joint_limits
 
 TOPS = ("shirt", "longsleeve", "dress")
@@ -43,8 +43,9 @@ class SyntheticCase:
 
 def vertex_surface_points(body, vidx):
     """(face_id, bary) placing each proxy vertex vidx (M,) on one of its faces (one-hot bary)."""
-    vf = vertex_faces(body.faces, body.V, max_deg=12)
-    fid = vf[vidx, 0]
+    # the lowest-numbered face of each vertex (first occurrence in the face-major corner list)
+    _, first = np.unique(np.asarray(body.faces).reshape(-1), return_index=True)
+    fid = (first // 3)[vidx]
     corner = np.argmax(body.faces[fid] == np.asarray(vidx)[:, None], axis=1)
     bary = np.zeros((len(vidx), 3))
     bary[np.arange(len(vidx)), corner] = 1.0
