@@ -144,7 +144,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                                             opts.correspondence))
     if gcorr.method != "network" and opts.correspondence == "auto":
         log.fallbacks.append(f"garment correspondence: {gcorr.method}")
-    fkey = hash_arrays(gkey, "fit_inside_v1")
+    fkey = hash_arrays(gkey, "fit_inside_v2")
     gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
                      lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
 

@@ -104,7 +104,16 @@ def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorr
 
 
 def fit_garment(vertices, faces, corr: GarmentCorrespondence, body) -> ProxyFit:
-    return fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence)
+    """Proxy inside the garment; box meshes (flat panels joined by seam slivers, detected as the
+    cloth stage does) get the box-mesh preset, which keeps the proxy a plausible body."""
+    from .solve.cloth.rest import repair_box_mesh_rest
+    from .solve.register import GarmentFitOptions
+
+    box = repair_box_mesh_rest(vertices, faces).rest_triangles is not None
+    opts = GarmentFitOptions.box_mesh() if box else GarmentFitOptions()
+    fit = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence, options=opts)
+    fit.stats["options_preset"] = opts.preset
+    return fit
 
 
 def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:

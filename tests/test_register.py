@@ -13,8 +13,8 @@ from sdk.geometry import SurfaceIndex, closest_point_on_triangles
 from sdk.solve.register.geom import surface_pairs, uniform_laplacian
 from sdk.solve.register.limits import joint_limits, limit_penalty
 from sdk.solve.register.optim import NLOPT_RESULTS, Objective, Priors, run_lbfgs
-from sdk.solve.register.synthetic import (corrupt_correspondences, make_character, make_garment,
-                                          vertex_surface_points)
+from sdk.solve.register.synthetic import (corrupt_correspondences, make_box_garment,
+                                          make_character, make_garment, vertex_surface_points)
 from sdk.solve.register.terms import (CorrespondenceTerm, LaplacianPreservationTerm,
                                       OutsidePenaltyTerm, PairedPlaneTerm, bary_matrix,
                                       displacement_laplacian, selection_matrix)
@@ -241,6 +241,43 @@ def test_fit_inside_synthetic_shirt(body):
     from scipy.spatial import cKDTree
     d, _ = cKDTree(fit.vertices(body)).query(g.vertices)
     assert np.median(d) < 3 * g.info["ease_mean"]
+
+
+def test_box_mesh_preset_keeps_a_plausible_body(body):
+    """A synthetic box mesh (a shirt flattened onto front/back panels 0.45 m apart, seam
+    slivers between them) with exact correspondences: the default fit inflates the proxy onto
+    the panels; the box-mesh preset keeps a near-mean body inside the panels with the covered
+    joints at the generating body's heights."""
+    from sdk.solve.cloth.rest import repair_box_mesh_rest
+    g = make_box_garment(body, 1, "shirt")
+    assert repair_box_mesh_rest(g.vertices, g.faces).rest_triangles is not None
+    gt = body.forward(g.params["pose"], g.params["betas"], g.params["transl"])
+    used = np.unique(body.vertex_part24[g.source_vertex])
+    plain = fit_inside_garment(body, g.vertices, g.faces, g.face_id, g.bary)
+    assert np.abs(plain.beta_c).max() > 3.0                     # the failure the preset fixes
+    fit = fit_inside_garment(body, g.vertices, g.faces, g.face_id, g.bary,
+                             options=GarmentFitOptions.box_mesh())
+    st = fit.stats
+    assert st["stop_reason"] in STOP_REASONS and st["slice_groups"] > 20
+    assert np.abs(fit.beta_c).max() < 1.6
+    assert st["checked_pairs"] > 300 and st["proxy_outside"] == 0
+    ft = body.forward(fit.theta_c, fit.beta_c, fit.transl)
+    assert np.abs(ft.joints[used, 1] - gt.joints[used, 1]).max() < 0.025
+    assert np.linalg.norm(ft.joints[used] - gt.joints[used], axis=1).mean() < 0.05
+
+
+def test_fit_garment_uses_box_preset_on_garmentcode_skirt(body):
+    from conftest import external
+    from sdk import stages
+    from sdk.io import load_garment
+    g = load_garment(external("garments", "sample_skirt_pencil_slit.obj"))
+    corr = stages.garment_correspondence(g.vertices, g.faces, body, "nearest")
+    fit = stages.fit_garment(g.vertices, g.faces, corr, body)
+    assert fit.stats["options_preset"] == "box_mesh"
+    assert np.abs(fit.beta_c).max() < 1.6                       # default options: 4.3
+    assert fit.stats["proxy_outside"] == 0
+    v = fit.vertices(body)
+    assert abs(v[:, 1].min()) < 0.05                            # stands on the garment's floor
 
 
 # ---- results ------------------------------------------------------------------------------

@@ -9,7 +9,9 @@
 * :func:`fit_inside_garment` — proxy (theta_c, beta_c) inside a rest-posed garment:
   L = l_c2s L_c2s + l_shape |beta|^2 + joint-limit prior + l_lap L_lap + l_pene L_pene, where
   L_pene penalises proxy vertices in front of the garment (signed distance to the plane of the
-  nearest garment face, outward normal) — robust to open, non-watertight garments.
+  nearest garment face, outward normal) — robust to open, non-watertight garments. Box-mesh
+  garments (flat GarmentCode panels) use GarmentFitOptions.box_mesh(): cross-section centroid
+  pairs L_slices instead of full-weight per-vertex pulls, which would inflate the shape.
 
 Correspondences are inputs, from any source: proxy surface points (face id (M,), barycentrics
 (M,3)) with confidence weights (M,), paired with character vertices (``char_index``) or with
@@ -30,6 +32,7 @@ from ...geometry import SurfaceIndex
 from ...mesh import vertex_normals
 from ...results import hash_arrays
 from .geom import boundary_vertices, surface_pairs, uniform_laplacian, unit_face_normals
+from ..cloth.rest import SLIVER_FACTOR as _SLIVER_FACTOR
 from .init import init_pose_by_parts, robust_similarity, root_alignment
 from .limits import joint_limits
 from .optim import Objective, Priors, diag_scales, run_lbfgs, whitening
@@ -73,7 +76,7 @@ class CharacterFitOptions:
 
 @dataclass
 class GarmentFitOptions:
-    """Weights and schedule of fit_inside_garment."""
+    """Weights and schedule of fit_inside_garment (:meth:`box_mesh` for box-mesh garments)."""
     w_c2s: float = 1.0
     w_shape: float = 1e-8
     w_shape_box: float = 1e-5
@@ -92,7 +95,34 @@ class GarmentFitOptions:
     corres_rounds: int = 6
     maxeval_corres: int = 40
     maxeval_pene: int = 40
+    c2s_axis_weight: tuple | None = None   # weights of the squared x, y, z c2s residuals (None = 1)
+    w_slices: float = 0.0                  # cross-section centroid term (see _slice_groups); 0 = off
+    slice_height: float = 0.05             # canonical height of one cross-section slab (m)
+    slice_min_points: int = 10             # slabs with fewer matched garment vertices are ignored
+    sliver_edge: float | None = None       # faces with an edge > this x median: see sliver_faces
+    preset: str = "default"
     seed: int = 0
+
+    @classmethod
+    def box_mesh(cls, **overrides) -> "GarmentFitOptions":
+        """Preset for box meshes (GarmentCode's pre-simulation layout: flat front and back
+        panels ~0.45 m apart, joined by long seam slivers; detected by
+        sdk.solve.cloth.rest.repair_box_mesh_rest).
+
+        Pulling every garment vertex onto such panels inflates the proxy (|beta| up to 4 on the
+        GarmentCode samples, 13 on synthetic box meshes). Instead: cross-section centroids carry
+        the correspondences (they fix each part's height, centre and direction but not its
+        girth); the per-vertex term keeps full weight on y only (a panel's vertical layout is
+        the body's) and 2 % on x/z (a tie-break for the twists the centroids cannot see); the
+        shape stays near the mean (L2 1e-4, soft box at 1.5 sd) and the non-root joints near
+        the rest A-pose (the garment's own pose; uncovered legs fold otherwise); the inside
+        test pairs seam slivers only with points that project inside them (see
+        proxy_outside_garment). Measured in bench/register_boxmesh.py."""
+        base = dict(c2s_axis_weight=(0.02, 1.0, 0.02), w_slices=1.0, w_shape=1e-4,
+                    w_shape_box=1e-2, shape_radius=1.5, w_pose_l2=1e-3,
+                    sliver_edge=_SLIVER_FACTOR, preset="box_mesh")
+        base.update(overrides)
+        return cls(**base)
 
 
 # ---- helpers ------------------------------------------------------------------------------
@@ -140,6 +170,32 @@ def _points_parts(body, S):
     return np.asarray(np.argmax(S @ body.weights, axis=1)).ravel()
 
 
+def _slice_groups(body, S, w, height: float, min_points: int):
+    """Cross-section groups of garment-to-proxy correspondences: the matched proxy points are
+    binned by (body part, slab of ``height`` m along the canonical y axis); each bin holds the
+    garment vertices matched around one ring of the body (front, back and sides). Returns
+    (G (K,M) sparse confidence-weighted averaging matrix, group weights (K,) = summed
+    confidence). Pairing bin centroids, G S verts <-> G garment, fixes where each part sits
+    (height, centre, orientation of the limbs) but not the girth: a box mesh's flat panels are
+    far wider than the body, and pulling every point onto them inflates the shape."""
+    M = S.shape[0]
+    canon = S @ body.canonical
+    corner = np.asarray(S[np.arange(M)].argmax(axis=1)).ravel()      # dominant vertex per point
+    part = np.asarray(body.vertex_part24, dtype=np.int64)[corner]
+    slab = np.floor(canon[:, 1] / height).astype(np.int64)
+    key = part * 100_000 + (slab - slab.min())
+    _, gid = np.unique(key, return_inverse=True)
+    K = int(gid.max()) + 1
+    cnt = np.bincount(gid, weights=(w > 0).astype(np.float64), minlength=K)
+    Wk = np.bincount(gid, weights=w, minlength=K)
+    keep = (cnt >= min_points) & (Wk > 0)
+    sel = keep[gid] & (w > 0)
+    remap = np.cumsum(keep) - 1
+    rows = remap[gid[sel]]
+    G = sp.csr_matrix((w[sel] / Wk[gid[sel]], (rows, np.nonzero(sel)[0])), shape=(int(keep.sum()), M))
+    return G, Wk[keep]
+
+
 def _jac_body(body, n: int = 1500):
     """A fixed, seeded vertex sample of ``body`` for the whitening Hessian (see optim.whitening)."""
     idx = np.random.default_rng(12345).choice(body.V, min(n, body.V), replace=False)
@@ -161,7 +217,7 @@ def _box_curvature(params, priors):
 
 
 def _whitened_rounds(body, obj, params, active, w_data, prior_diag, rounds, maxeval, label,
-                     reports, corr=None, sigmas=None):
+                     reports, corr=None, sigmas=None, axis_weight=None):
     """Short L-BFGS runs, each in coordinates whitened at its start point (see
     optim.whitening); stops when NLopt converges or a round gains < 1e-6 (relative) — after
     the robust scale schedule ``sigmas`` (applied to ``corr``, annealed from nearly least
@@ -170,7 +226,8 @@ def _whitened_rounds(body, obj, params, active, w_data, prior_diag, rounds, maxe
         if sigmas:
             corr.sigma = sigmas[min(r, len(sigmas) - 1)]
         pd = dict(prior_diag, betas=prior_diag.get("betas", 0.0) + _box_curvature(params, obj.priors))
-        A = whitening(body, params, active, w_data, pd, jac_body=_jac_body(body))
+        A = whitening(body, params, active, w_data, pd, jac_body=_jac_body(body),
+                      axis_weight=axis_weight)
         params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=maxeval,
                                 name=f"{label}{r}")
         reports.append(rep)
@@ -329,6 +386,15 @@ def _orient_normals(gv, gf, targets_posed):
     return np.where(flip[lab][:, None], -fn, fn), int(flip.sum())
 
 
+def sliver_faces(gv, gf, max_edge: float | None) -> np.ndarray | None:
+    """(F,) bool: faces whose longest edge exceeds ``max_edge`` x the median edge (a box mesh's
+    seam slivers, spanning the 0.45 m between its front and back panels), or None."""
+    if max_edge is None:
+        return None
+    L = np.linalg.norm(gv[gf[:, [1, 2, 0]]] - gv[gf], axis=2)
+    return L.max(1) > max_edge * np.median(L)
+
+
 def _arm_pose(body, params, part, w):
     """The garment's arm pose as fitted: mean upper-arm angle below horizontal (deg) and 'A'
     (> 25 deg) or 'T'; None when the garment has no sleeves (no matches on the upper arms)."""
@@ -348,7 +414,7 @@ def _arm_pose(body, params, part, w):
 
 def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
                           pair_radius=0.12, boundary_clearance=0.02, min_facing=0.2,
-                          surface_index=None, boundary_tree=None):
+                          surface_index=None, boundary_tree=None, sliver=None):
     """Which covered proxy vertices lie in front of (outside) the garment.
 
     Each covered proxy vertex is paired with its nearest garment face; a pair counts only if it
@@ -356,17 +422,22 @@ def proxy_outside_garment(proxy_vertices, proxy_faces, covered, gv, gf, outward,
     and facing the same way as the proxy there (garment outward normal . proxy normal >
     ``min_facing``) — which rejects the sleeve's inner side seen from the torso in an armpit,
     or the other leg in a crotch. The signed distance is to the plane of that face (> 0 =
-    outside). ``surface_index``: a prebuilt SurfaceIndex of the garment (gv, gf), reused across
-    rounds. Returns (sd (M,), valid (M,) bool, face (M,)) for the covered vertices."""
+    outside). ``sliver`` (F,) bool marks seam slivers (see :func:`sliver_faces`): they pair only
+    with points that project inside them, as their plane extended past the narrow strip cuts
+    through the neck beside a shoulder seam or the torso below an armpit. ``surface_index``: a
+    prebuilt SurfaceIndex of the garment (gv, gf), reused across rounds. Returns (sd (M,),
+    valid (M,) bool, face (M,)) for the covered vertices."""
     index = SurfaceIndex.build(gv, gf) if surface_index is None else surface_index
     p = proxy_vertices[covered]
-    fid, _, q, d2 = surface_pairs(index, p)
+    fid, fb, q, d2 = surface_pairs(index, p)
     sd = np.einsum("ij,ij->i", p - gv[gf[fid, 0]], outward[fid])
     npx = vertex_normals(proxy_vertices, proxy_faces)[covered]
     valid = (np.sqrt(d2) <= pair_radius) & (np.einsum("ij,ij->i", npx, outward[fid]) > min_facing)
     if boundary_tree is not None:
         db, _ = boundary_tree.query(q)
         valid &= db > boundary_clearance
+    if sliver is not None:
+        valid &= ~sliver[fid] | (fb.min(1) > 0.02)
     return sd, valid, fid
 
 
@@ -400,52 +471,71 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
     pose = init_pose_by_parts(body, betas, X, part, gv - transl, w, R0, lo, hi)
     params = dict(pose=pose, betas=betas, transl=transl, scale=None, displacement=None)
 
-    corr = CorrespondenceTerm(S=S, targets=gv, weight=w, sigma=opt.corres_sigma)
+    aw = None if opt.c2s_axis_weight is None else np.asarray(opt.c2s_axis_weight, np.float64)
+    corr = CorrespondenceTerm(S=S, targets=gv, weight=w, sigma=opt.corres_sigma, axis_weight=aw)
     L = uniform_laplacian(body.faces, V)
     lap = LaplacianPreservationTerm(L=L, rest_norm=np.linalg.norm(L @ body.v_template, axis=1))
     priors = Priors(shape=opt.w_shape, shape_box=opt.w_shape_box, shape_radius=opt.shape_radius,
                     pose_limits=opt.w_pose_limits, pose_l2=opt.w_pose_l2)
-    obj = Objective(body=body, terms={"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap)},
-                    priors=priors, limits=(lo, hi))
+    base_terms = {"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap)}
+    n_slices = 0
+    if opt.w_slices > 0:
+        G, Wk = _slice_groups(body, S, w, opt.slice_height, opt.slice_min_points)
+        n_slices = len(Wk)
+        if n_slices:
+            base_terms["slices"] = (opt.w_slices, CorrespondenceTerm(
+                S=(G @ S).tocsr(), targets=G @ gv, weight=Wk, sigma=opt.corres_sigma))
+    obj = Objective(body=body, terms=dict(base_terms), priors=priors, limits=(lo, hi))
     active = ("pose", "betas", "transl")
-    prior_diag = dict(betas=2 * opt.w_shape)
+    # curvature of the priors for the whitening (pose_l2 acts on the non-root joints)
+    pose_curv = np.full((body.J, 3), 2 * opt.w_pose_l2)
+    pose_curv[0] = 0.0
+    prior_diag = dict(betas=2 * opt.w_shape, pose=pose_curv)
     reports = []
-    params = _whitened_rounds(body, obj, params, active, opt.w_c2s, prior_diag,
+    # per-axis curvature of the data terms for the whitening (both act on matched points)
+    wh_axis = opt.w_c2s * (np.ones(3) if aw is None else aw) + (opt.w_slices if n_slices else 0.0)
+    params = _whitened_rounds(body, obj, params, active, 1.0, prior_diag,
                               opt.corres_rounds, opt.maxeval_corres, "c2s", reports,
-                              corr, _schedule(opt.corres_sigma))
+                              corr, _schedule(opt.corres_sigma), axis_weight=wh_axis)
 
     # 2. coverage: proxy vertices near the matched part of the proxy (canonical space)
     dcov, _ = cKDTree(S @ body.canonical).query(body.canonical)
     covered = np.where(dcov <= opt.cover_radius)[0]
     verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
     outward, n_flipped = _orient_normals(gv, gf, S @ verts)
+    sliver = sliver_faces(gv, gf, opt.sliver_edge)
     gproj = SurfaceIndex.build(gv, gf)
     bnd = boundary_vertices(gf, len(gv))
     btree = cKDTree(gv[bnd]) if bnd.any() else None
 
-    # 3. + penetration term, ICP-style rounds (re-pair covered vertices with garment faces)
-    for r in range(opt.outer):
+    # 3. + penetration term, ICP-style rounds (re-pair covered vertices with garment faces).
+    #    Re-pairing can also escalate: a round that pushes vertices behind their faces may
+    #    push others out through the next ones (conflicting seams of a box mesh), so the
+    #    parameters after the round with the fewest outside vertices are returned.
+    best, stop = None, False
+    for r in range(opt.outer + 1):
         verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
         sd, valid, fid = proxy_outside_garment(verts, body.faces, covered, gv, gf, outward,
                                                opt.pair_radius, opt.boundary_clearance,
-                                               opt.min_facing, gproj, btree)
+                                               opt.min_facing, gproj, btree, sliver)
+        n_out = int(np.sum(sd[valid] > 0))
+        if best is None or n_out <= best[0]:
+            best = (n_out, r, params, sd, valid)
+        if r == opt.outer or stop:
+            break
         idx = covered[valid]
         pene = OutsidePenaltyTerm(idx=idx, anchor=gv[gf[fid[valid], 0]],
                                   normal=outward[fid[valid]], margin=opt.margin)
-        obj.terms = {"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap),
-                     "pene": (opt.w_pene, pene)}
+        obj.terms = dict(base_terms, pene=(opt.w_pene, pene))
         f_before = obj(params, want_grad=False)[0]
-        A = whitening(body, params, active, opt.w_c2s, prior_diag, jac_body=_jac_body(body))
+        A = whitening(body, params, active, 1.0, prior_diag, jac_body=_jac_body(body),
+                      axis_weight=wh_axis)
         params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=opt.maxeval_pene,
                                 name=f"pene{r}")
         reports.append(rep)
-        if f_before - rep.f_end < 1e-4 * max(f_before, 1e-12) and r > 0:
-            break
+        stop = f_before - rep.f_end < 1e-4 * max(f_before, 1e-12) and r > 0
+    _, kept_round, params, sd, valid = best
 
-    verts = body.forward(params["pose"], params["betas"], params["transl"]).vertices
-    sd, valid, _ = proxy_outside_garment(verts, body.faces, covered, gv, gf, outward,
-                                         opt.pair_radius, opt.boundary_clearance, opt.min_facing,
-                                         gproj, btree)
     final = obj(params, want_grad=False)
     stats = dict(stop_reason=reports[-1].stop_reason, stages=[r.as_dict() for r in reports],
                  n_evals=int(sum(r.n_evals for r in reports)),
@@ -453,6 +543,8 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
                  parts={k: float(v) for k, v in final[2].items()},
                  arm_pose=_arm_pose(body, params, part, w),
                  covered_vertices=int(len(covered)), checked_pairs=int(valid.sum()),
+                 slice_groups=n_slices, penetration_rounds_kept=kept_round,
+                 sliver_faces=int(sliver.sum()) if sliver is not None else 0,
                  proxy_outside=int(np.sum(sd[valid] > 0)),
                  max_outside_m=float(max(sd[valid].max(), 0.0)) if valid.any() else 0.0,
                  flipped_components=n_flipped)

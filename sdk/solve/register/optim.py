@@ -141,7 +141,7 @@ def _vertex_jacobian(body, params, groups, eps=1e-6):
 
 
 def whitening(body, params: dict, groups: tuple, data_weight: float = 1.0,
-              prior_diag: dict | None = None, jac_body=None) -> np.ndarray:
+              prior_diag: dict | None = None, jac_body=None, axis_weight=None) -> np.ndarray:
     """Linear change of variables p = p0 + A y for the global parameters (pose, betas, transl,
     scale) that makes the Gauss-Newton Hessian of a mean-squared vertex term the identity
     (A = H^-1/2 via an eigendecomposition, H = 2 w J^T J / V + prior curvature).
@@ -151,10 +151,15 @@ def whitening(body, params: dict, groups: tuple, data_weight: float = 1.0,
     scale), and L-BFGS alone then needs thousands of evaluations. In these coordinates it
     converges in tens. ``jac_body``: a vertex subset of ``body`` to estimate the Hessian on
     (10x cheaper; the mean over a uniform sample estimates the mean over all vertices).
+    ``axis_weight`` (3,): per-axis weights of the squared residuals (CorrespondenceTerm).
     Returns A (n, n)."""
     jb = jac_body if jac_body is not None else body
     Jm = _vertex_jacobian(jb, params, groups)
-    H = 2.0 * data_weight * (Jm.T @ Jm) / jb.V
+    if axis_weight is None:
+        H = 2.0 * data_weight * (Jm.T @ Jm) / jb.V
+    else:
+        aw = np.tile(np.asarray(axis_weight, np.float64), jb.V)[:, None]   # rows are x,y,z per vertex
+        H = 2.0 * data_weight * (Jm.T @ (aw * Jm)) / jb.V
     if prior_diag:
         d = np.concatenate([np.broadcast_to(np.asarray(prior_diag.get(g, 0.0), dtype=np.float64),
                                             np.shape(params[g] if params[g] is not None else np.ones(3))).reshape(-1)

@@ -224,3 +224,56 @@ def corrupt_correspondences(body, face_id, bary, seed: int, swap_frac: float = 0
         f2, b2 = vertex_surface_points(body, v)
         fid[sel], b[sel] = f2, b2
     return fid, b, bad
+
+
+# limb parts whose cross-sections are unrolled around their own bone (part -> child joint);
+# every other covered part is unrolled around the vertical axis through the pelvis
+_LIMB_CHILD = {"left_hip": "left_knee", "right_hip": "right_knee", "left_knee": "left_ankle",
+               "right_knee": "right_ankle", "left_shoulder": "left_elbow",
+               "right_shoulder": "right_elbow", "left_elbow": "left_wrist",
+               "right_elbow": "right_wrist"}
+
+
+def make_box_garment(body, seed: int, kind: str = "shirt", front: float = 0.25,
+                     back: float = 0.20, widen: float = 1.4, beta_std: float = 0.5,
+                     arm_abduction: tuple = (0.0, 0.3)) -> SyntheticCase:
+    """A synthetic *box mesh* with a known body: :func:`make_garment`'s garment with every
+    cross-section flattened onto two panels, as GarmentCode lays out patterns before sewing.
+
+    Each garment vertex is split, relative to the axis of its body part (a limb's bone, or the
+    vertical axis through the pelvis for the torso), into its position along the axis (kept),
+    its depth (replaced by the front panel plane ``front`` m in front of the axis, or the back
+    plane ``back`` m behind it, by the side its offset faces) and its sideways offset in the
+    panel plane (stretched by ``widen``, as an unrolled panel is wider than the body). Faces
+    joining the front and back halves become the long seam slivers of a box mesh. The garment
+    keeps make_garment's topology, correspondences and generating parameters."""
+    g = make_garment(body, seed, kind, beta_std=beta_std, arm_abduction=arm_abduction)
+    p = g.params
+    out = body.forward(p["pose"], p["betas"], p["transl"])
+    J = out.joints
+    names = body.joint_names
+    part = np.asarray(body.vertex_part24, dtype=np.int64)[g.source_vertex]
+    a = np.zeros((len(part), 3))
+    a[:, 1] = 1.0
+    c0 = np.broadcast_to(J[0], (len(part), 3)).copy()
+    for pn, cn in _LIMB_CHILD.items():
+        sel = part == names.index(pn)
+        if sel.any():
+            d = J[names.index(cn)] - J[names.index(pn)]
+            a[sel] = d / np.linalg.norm(d)
+            c0[sel] = J[names.index(pn)]
+    v = g.vertices
+    t = np.einsum("ij,ij->i", v - c0, a)
+    axis_pt = c0 + t[:, None] * a
+    o = v - axis_pt
+    ez = np.array([0.0, 0.0, 1.0])
+    # in-plane sideways direction: perpendicular to the axis within the panel (xy) plane
+    side = np.cross(a, ez)
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12)
+    s = np.einsum("ij,ij->i", o, side)
+    depth = np.where(o[:, 2] >= 0, front, -back)
+    box = axis_pt + widen * s[:, None] * side
+    box[:, 2] = axis_pt[:, 2] + depth
+    info = dict(g.info, box=dict(front=front, back=back, widen=widen))
+    return SyntheticCase(vertices=box, faces=g.faces, corr_index=g.corr_index, face_id=g.face_id,
+                         bary=g.bary, params=g.params, source_vertex=g.source_vertex, info=info)

@@ -42,19 +42,25 @@ def _scatter_rows(idx: np.ndarray, g: np.ndarray, V: int) -> np.ndarray:
 @dataclass
 class CorrespondenceTerm:
     """Known pairs: proxy surface point (face_id, bary) <-> target point. Robust (Geman-McClure,
-    scale ``sigma`` m) and confidence-weighted mean of squared distances."""
+    scale ``sigma`` m) and confidence-weighted mean of squared distances.
+
+    ``axis_weight`` (3,) weighs the squared x, y, z residuals (None = 1, 1, 1): a box-mesh
+    garment's flat panels fix the heights of the parts they cover but not the body's girth, so
+    its fit constrains mostly y (see GarmentFitOptions.box_mesh)."""
     S: sp.csr_matrix            # (M,V)
     targets: np.ndarray         # (M,3)
     weight: np.ndarray          # (M,)
     sigma: float | None = None
+    axis_weight: np.ndarray | None = None
 
     def __call__(self, verts):
         r = self.S @ verts - self.targets
-        e = np.einsum("ij,ij->i", r, r)
+        ra = r if self.axis_weight is None else r * np.asarray(self.axis_weight, np.float64)
+        e = np.einsum("ij,ij->i", r, ra)
         rho, drho = robust(e, self.sigma)
         W = self.weight.sum()
         val = float(self.weight @ rho / W)
-        g = (self.weight * drho * 2.0 / W)[:, None] * r
+        g = (self.weight * drho * 2.0 / W)[:, None] * ra
         return val, self.S.T @ g
 
     def residuals(self, verts):
