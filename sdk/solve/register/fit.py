@@ -31,11 +31,13 @@ from ...errors import InvalidMeshError, OptionsError
 from ...geometry import SurfaceIndex
 from ...mesh import vertex_normals
 from ...results import hash_arrays
-from .geom import boundary_vertices, surface_pairs, uniform_laplacian, unit_face_normals
+from .geom import (boundary_vertices, coarse_basis, surface_pairs, uniform_laplacian,
+                   unit_face_normals)
 from ..cloth.rest import SLIVER_FACTOR as _SLIVER_FACTOR
 from .init import init_pose_by_parts, robust_similarity, root_alignment
 from .limits import joint_limits
-from .optim import Objective, Priors, diag_scales, run_lbfgs, whitening
+from .dstep import displacement_step
+from .optim import Objective, Priors, StageReport, diag_scales, run_lbfgs, whitening
 from .results import ProxyDFit, ProxyFit
 from .terms import (CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenaltyTerm,
                     PairedPlaneTerm, bary_matrix, pairing_directions, selection_matrix)
@@ -70,6 +72,13 @@ class CharacterFitOptions:
     maxeval_corres: int = 40               # evaluations per restart
     maxeval_pose: int = 40
     maxeval_disp: int = 60                 # (2 x 60 gives the same Chamfer as 2 x 100)
+    disp_solver: str = "lbfgs"             # "lbfgs": d among NLopt's variables; "linear": dstep.py
+    disp_backend: str = "nlopt"            # L-BFGS of the d stage: "nlopt" or "scipy" (comparison)
+    disp_ftol: float = 1e-10               # relative f tolerance of the d stage's L-BFGS
+    disp_vector_storage: int = 10          # L-BFGS memory of the d stage
+    disp_coarse: int = 0                   # > 0: d = U d_c over this many coarse vertices
+    disp_sweeps: int = 3                   # d-solve / global L-BFGS alternations per pairing
+    disp_tol: float = 1e-3                 # ... until a sweep gains less (relative)
     fit_displacement: bool = True
     seed: int = 0
 
@@ -300,7 +309,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
 
     def pair_terms(params, s2b_idx):
         verts = body.forward(params["pose"], params["betas"], params["transl"],
-                             params["displacement"], params["scale"]).vertices
+                             obj.fine_displacement(params["displacement"]), params["scale"]).vertices
         # the proxy moved since the last round: a fresh index (~25 ms) is cheaper than tracking it
         fidx, fb, q, d2 = surface_pairs(SurfaceIndex.build(verts, body.faces), b2s_pts)
         wb, thr_b = _trim_weights(np.sqrt(d2), np.ones(len(b2s_pts)), opt.trim, opt.trim_min)
@@ -331,13 +340,54 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
                          "s2b": (opt.w_s2b, s2b)}
             f_before = obj(params, want_grad=False)[0]
             params, rep = run_lbfgs(obj, params, active, scales, whiten=A, maxeval=maxeval,
-                                    name=f"{label}{r}")
+                                    name=f"{label}{r}",
+                                    backend=opt.disp_backend if scales else "nlopt",
+                                    ftol_rel=opt.disp_ftol if scales else 1e-10,
+                                    vector_storage=opt.disp_vector_storage if scales else 10)
             reports.append(rep)
             if f_before - rep.f_end < opt.icp_tol * max(f_before, 1e-12):
                 break
         return params, info
 
     params, info = icp(params, opt.outer_pose, active, s2b_sub, opt.maxeval_pose, "pose_icp")
+
+    def disp_alternating(params, polish=None):
+        """ICP rounds over d: per pairing, alternate the exact d solve (dstep.py) with whitened
+        L-BFGS on the global parameters (d fixed) until a sweep gains < icp_tol."""
+        info = {}
+        for r in range(opt.outer_disp):
+            b2s, s2b, info = pair_terms(params, np.arange(V))
+            obj.terms = {"corres": (opt.w_corres, corr), "b2s": (opt.w_b2s, b2s),
+                         "s2b": (opt.w_s2b, s2b)}
+            f_round = obj(params, want_grad=False)[0]
+            for k in range(opt.disp_sweeps):
+                f0 = obj(params, want_grad=False)[0]
+                t0 = time.perf_counter()
+                dnew, dinfo = displacement_step(body, params, obj.terms, opt.w_disp, opt.w_lap,
+                                                obj.LtL)
+                params = dict(params, displacement=dnew)
+                f1 = obj(params, want_grad=False)[0]
+                reports.append(StageReport(name=f"disp_solve{r}.{k}", stop_reason="LINEAR_SOLVE",
+                                           n_evals=2, seconds=time.perf_counter() - t0,
+                                           f_start=float(f0), f_end=float(f1)))
+                A = whitening(body, params, active, w_data, dict(
+                    prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)),
+                    jac_body=_jac_body(body))
+                params, rep = run_lbfgs(obj, params, active, whiten=A, maxeval=opt.maxeval_pose,
+                                        name=f"disp_globals{r}.{k}")
+                reports.append(rep)
+                if f0 - rep.f_end < opt.disp_tol * max(f0, 1e-12):
+                    break
+            if polish is not None:
+                A = whitening(body, params, active, w_data, dict(
+                    prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)),
+                    jac_body=_jac_body(body))
+                params, rep = run_lbfgs(obj, params, active + ("displacement",), polish, whiten=A,
+                                        maxeval=opt.maxeval_disp, name=f"disp_joint{r}")
+                reports.append(rep)
+            if f_round - rep.f_end < opt.icp_tol * max(f_round, 1e-12):
+                break
+        return params, info
 
     # 5. + displacement d (rest frame) with |d|^2 and Laplacian priors
     d = np.zeros((V, 3))
@@ -350,9 +400,23 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
                             disp=opt.w_disp, disp_lap=opt.w_lap)
         params["displacement"] = d
         sc = dict(displacement=diag_scales(V, w_data, 2 * opt.w_disp / V))
-        params, info = icp(params, opt.outer_disp, active + ("displacement",), np.arange(V),
-                           opt.maxeval_disp, "disp_icp", sc)
-        d = params["displacement"]
+        if opt.disp_coarse:
+            # d = U d_c on a smooth partition of unity over disp_coarse vertices: 10x fewer
+            # variables for NLopt; each coarse entry moves sum_i U_ik^2 vertices' worth
+            U, _ = coarse_basis(body.canonical, body.faces, opt.disp_coarse, seed=opt.seed)
+            obj.disp_basis = U
+            mass = np.asarray(U.multiply(U).sum(0)).ravel()
+            params["displacement"] = np.zeros((U.shape[1], 3))
+            sc = dict(displacement=(1.0 / np.sqrt(2.0 * (w_data + opt.w_disp) * mass / V))[:, None])
+        if opt.disp_solver == "linear":
+            params, info = disp_alternating(params)
+        elif opt.disp_solver == "linear+lbfgs":
+            params, info = disp_alternating(params, polish=sc)
+        else:
+            params, info = icp(params, opt.outer_disp, active + ("displacement",), np.arange(V),
+                               opt.maxeval_disp, "disp_icp", sc)
+        d = obj.fine_displacement(params["displacement"])
+        params["displacement"] = d
 
     final = obj(params, want_grad=False)
     stats = dict(stop_reason=reports[-1].stop_reason, stages=[r.as_dict() for r in reports],

@@ -49,3 +49,40 @@ def boundary_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     out = np.zeros(n_vertices, dtype=bool)
     out[u[cnt == 1].reshape(-1)] = True
     return out
+
+
+def coarse_basis(vertices: np.ndarray, faces: np.ndarray, n_coarse: int, smooth_steps: int = 6,
+                 seed: int = 0):
+    """A smooth, sparse partition of unity U (V,K) over K coarse vertices: d = U @ d_coarse.
+
+    Coarse vertices by farthest-point sampling (mesh vertices, Euclidean, seeded start); every
+    vertex is assigned to its nearest coarse vertex along the mesh graph (so fingers or thighs
+    that touch in space do not share), and the one-hot assignment is smoothed ``smooth_steps``
+    times by neighbour averaging (rows keep summing to one). Returns (U csr (V,K), ids (K,))."""
+    from scipy.sparse.csgraph import dijkstra
+
+    V = len(vertices)
+    K = int(min(max(n_coarse, 1), V))
+    rng = np.random.default_rng(seed)
+    ids = np.empty(K, dtype=np.int64)
+    ids[0] = rng.integers(V)
+    dmin = np.linalg.norm(vertices - vertices[ids[0]], axis=1)
+    for k in range(1, K):                       # K iterations of a vectorised distance update
+        ids[k] = int(np.argmax(dmin))
+        dmin = np.minimum(dmin, np.linalg.norm(vertices - vertices[ids[k]], axis=1))
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    G = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                      shape=(V, V)).tocsr()
+    _, _, src = dijkstra(G, directed=False, indices=ids, min_only=True, return_predecessors=True)
+    owner = np.searchsorted(np.sort(ids), src)            # coarse column of each vertex's source
+    order = np.argsort(ids)
+    col = order[np.clip(owner, 0, K - 1)]
+    U = sp.csr_matrix((np.ones(V), (np.arange(V), col)), shape=(V, K))
+    A = (G > 0).astype(np.float64) + sp.identity(V)
+    S = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+    for _ in range(smooth_steps):
+        U = (S @ U).tocsr()
+    U.eliminate_zeros()
+    return U, ids

@@ -46,11 +46,22 @@ class Objective:
     limits: tuple                    # (lo, hi) (J,3)
     L: object = None                 # uniform Laplacian (for disp_lap)
     LtL: object = None
+    disp_basis: object = None        # sparse (V,K) U: p["displacement"] holds coarse (K,3), d = U @ it
     n_evals: int = 0
+
+    def fine_displacement(self, d):
+        """The (V,3) displacement of a parameter value (coarse values through disp_basis)."""
+        if d is None or self.disp_basis is None or len(d) == self.body.V:
+            return d
+        return self.disp_basis @ d
 
     def __call__(self, p: dict, want_grad: bool = True):
         """p: dict(pose, betas, transl, scale, displacement). Returns (total, grads, parts)."""
         body = self.body
+        coarse = p["displacement"] is not None and self.disp_basis is not None \
+            and len(p["displacement"]) != body.V
+        if coarse:
+            p = dict(p, displacement=self.disp_basis @ p["displacement"])
         out = body.forward(p["pose"], p["betas"], p["transl"], p["displacement"], p["scale"],
                            keep_cache=want_grad)
         self.n_evals += 1
@@ -114,6 +125,8 @@ class Objective:
             total += pr.disp_lap * val
             if want_grad:
                 grads["displacement"] = grads["displacement"] + pr.disp_lap * g
+        if coarse and want_grad:
+            grads["displacement"] = self.disp_basis.T @ grads["displacement"]
         return total, grads, parts
 
 
@@ -197,7 +210,7 @@ def run_lbfgs(objective: Objective, params: dict, active: tuple, scales: dict | 
               whiten: np.ndarray | None = None, bounds: dict | None = None,
               maxeval: int = 200, ftol_rel: float = 1e-10,
               xtol_rel: float = 1e-10, maxtime: float | None = None, vector_storage: int = 10,
-              name: str = "stage") -> tuple[dict, StageReport]:
+              name: str = "stage", backend: str = "nlopt") -> tuple[dict, StageReport]:
     """Minimise ``objective`` over the ``active`` parameter groups with NLopt LD_LBFGS.
 
     ``scales[g]`` divides group g into the optimiser's variables (conditioning). ``whiten``: an
@@ -266,6 +279,9 @@ def run_lbfgs(objective: Objective, params: dict, active: tuple, scales: dict | 
             best.update(f=val, x=x.copy(), parts=parts)
         return float(val)
 
+    if backend == "scipy":
+        return _run_scipy(f, x0, n, objective, unpack, best, state, active, maxeval, ftol_rel,
+                          vector_storage, name)
     opt = nlopt.opt(nlopt.LD_LBFGS, n)
     opt.set_vector_storage(vector_storage)
     opt.set_min_objective(f)
@@ -308,3 +324,30 @@ def run_lbfgs(objective: Objective, params: dict, active: tuple, scales: dict | 
                       seconds=time.perf_counter() - t0, f_start=float(state["f0"] or np.nan),
                       f_end=float(best["f"]), parts={k: float(v) for k, v in best["parts"].items()})
     return p, rep
+
+
+def _run_scipy(f, x0, n, objective, unpack, best, state, active, maxeval, ftol_rel, m, name):
+    """scipy's L-BFGS-B on the same packed objective (a measured comparison, bench only)."""
+    from scipy.optimize import minimize
+
+    def fg(x):
+        g = np.empty(n)
+        try:
+            v = f(x, g)
+        except nlopt.ForcedStop:
+            raise FloatingPointError from None
+        return v, g
+    e0 = objective.n_evals
+    t0 = time.perf_counter()
+    try:
+        r = minimize(fg, x0, jac=True, method="L-BFGS-B",
+                     options=dict(maxcor=m, maxfun=maxeval, maxiter=maxeval, ftol=ftol_rel, gtol=0.0))
+        reason = "MAXEVAL_REACHED" if r.nfev >= maxeval else ("SUCCESS" if r.success else "FAILURE")
+    except FloatingPointError:
+        reason = "FORCED_STOP_NONFINITE"
+    if not np.isfinite(best["f"]):
+        raise RegistrationError(f"{name}: L-BFGS-B found no finite objective value (stop: {reason})")
+    p = unpack(best["x"])
+    return p, StageReport(name=name, stop_reason=reason, n_evals=objective.n_evals - e0,
+                          seconds=time.perf_counter() - t0, f_start=float(state["f0"] or np.nan),
+                          f_end=float(best["f"]), parts={k: float(v) for k, v in best["parts"].items()})
