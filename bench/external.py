@@ -1,10 +1,12 @@
-"""Third-party sample pairs: every GarmentCode garment × every robot in shared/data/external.
+"""Third-party sample pairs: every GarmentCode garment x every robot in shared/data/external,
+each dressed by the real command line, `luiviton dress ... --json`, in its own process.
 
-Per pair: success (or the typed error and its message), interpenetration ratio of the dressed
-garment against the real character mesh, mean |edge strain| against the repaired rest shape,
-seconds (garment stages are cached across characters, as in production), fallbacks and
-warnings. Baseline in the same run: the garment as given (box mesh, undressed) against the same
-character — what a user has before dressing.
+Per pair: success (or the typed error and its one-line message; exit code 3 or a traceback
+counts as a crash and is reported as such), interpenetration ratio of the written OBJ against the
+real character mesh (measured here, independently of the SDK's own metric), mean |edge strain|,
+character-fit Chamfer, seconds (garment stages are cached across characters through
+--cache-dir, as in production), fallbacks and warnings. Baseline in the same run: the garment as
+given (box mesh, undressed) against the same character - what a user has before dressing.
 
     OMP_NUM_THREADS=2 PYTHONPATH=. .venv/bin/python bench/external.py [--quick]
 Writes bench/results/external.json and the outputs under out/external/ (not committed).
@@ -15,6 +17,7 @@ import argparse
 import glob
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -23,13 +26,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sdk.errors import LuivitonError  # noqa: E402
 from sdk.geometry import InsideTester  # noqa: E402
 from sdk.io import load_character, load_garment  # noqa: E402
-from sdk.outputs import write_outputs  # noqa: E402
-from sdk.pipeline import DressOptions, dress  # noqa: E402
 
 EXT = ROOT.parent / "shared" / "data" / "external"
+CLI = [sys.executable, "-m", "sdk.cli"]
+
+
+def run_pair(gp: str, bp: str, out_dir: Path, cache: str, quick: bool) -> tuple[int, dict | None, str, float]:
+    cmd = CLI + ["dress", gp, bp, "-o", str(out_dir), "--cache-dir", cache, "--json", "--quiet"]
+    if quick:
+        cmd += ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
+    t = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    dt = time.perf_counter() - t
+    try:
+        manifest = json.loads(r.stdout)
+    except json.JSONDecodeError:
+        manifest = None
+    return r.returncode, manifest, r.stderr, dt
 
 
 def main(argv=None):
@@ -41,8 +56,6 @@ def main(argv=None):
     bodies = sorted(glob.glob(str(EXT / "bodies" / "*.obj")))
     rows = []
     with tempfile.TemporaryDirectory() as cache:
-        kw = dict(quality="draft", frames=20, static_frames=8) if a.quick else {}
-        opts = DressOptions(cache_dir=cache, quiet=True, **kw)
         for bp in bodies:
             ch = load_character(bp)
             tester = InsideTester.build(ch.vertices, ch.faces)
@@ -50,20 +63,25 @@ def main(argv=None):
                 g = load_garment(gp)
                 row = dict(garment=Path(gp).stem, character=Path(bp).stem,
                            baseline_interpenetration_as_given=float(tester(g.vertices).mean()))
-                t = time.perf_counter()
-                try:
-                    res = dress(g, ch, opts)
-                    out = write_outputs(res, str(ROOT / "out" / "external" / f"{row['garment']}__{row['character']}"),
-                                        formats=("obj", "glb"))
-                    row.update(ok=True, seconds=time.perf_counter() - t,
-                               interpenetration=res.metrics["interpenetration_ratio"],
-                               mean_abs_strain=res.metrics[f"{g.mesh.name}.mean_abs_strain"],
-                               character_fit_chamfer=res.metrics.get("character_fit_chamfer"),
-                               stage_s={k: round(v, 2) for k, v in res.log.timings_s.items()},
-                               cache=res.log.cache, fallbacks=res.log.fallbacks, warnings=res.log.warnings,
-                               preview=out.get("preview"))
-                except LuivitonError as e:
-                    row.update(ok=False, seconds=time.perf_counter() - t, error=type(e).__name__, message=str(e))
+                out_dir = ROOT / "out" / "external" / f"{row['garment']}__{row['character']}"
+                code, man, err, dt = run_pair(gp, bp, out_dir, cache, a.quick)
+                row.update(exit_code=code, seconds=dt)
+                if code == 0 and man and man.get("ok"):
+                    # independent check on the file a user gets, in the character's own frame
+                    dressed = load_garment(man["outputs"]["obj"])
+                    m = man["metrics"]
+                    row.update(ok=True, interpenetration=float(tester(dressed.vertices).mean()),
+                               interpenetration_sdk=m["interpenetration_ratio"],
+                               mean_abs_strain=m[f"{row['garment']}.mean_abs_strain"],
+                               character_fit_chamfer=m.get("character_fit_chamfer"),
+                               stage_s=man.get("timings_s"), cache=man.get("cache"),
+                               fallbacks=man.get("fallbacks"), warnings=man.get("warnings"),
+                               preview=man["outputs"].get("preview"))
+                elif man and not man.get("ok", True):
+                    row.update(ok=False, error=man["error"], message=man["message"], crashed=code == 3)
+                else:
+                    row.update(ok=False, error="crash", message=err.strip().splitlines()[-1] if err.strip() else
+                               f"exit {code}", crashed=True)
                 rows.append(row)
                 print(json.dumps({k: row.get(k) for k in ("garment", "character", "ok", "seconds", "interpenetration",
                                                           "error")}), flush=True)

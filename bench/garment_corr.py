@@ -248,7 +248,7 @@ def main(argv=None):
         if s["n"]:
             print(f"{lab:21s} {s['n']:3d} {s['mee']:7.4f} {s['mge']:7.4f} | {s['base_mee']:10.4f} {s['base_mge']:7.4f} | "
                   f"{s['icp_mee']:7.4f} {s['icp_mge']:7.4f} | {s['part_acc']:.3f}")
-    print(f"goals: MGE <= 0.06, MEE <= 0.04 (overall)")
+    print("goals: MGE <= 0.06, MEE <= 0.04 (overall)")
     print(f"facing: as-given kept on {as_given_ok:.1%} of {len(rows)}; turned garments detected on "
           f"{turned_ok:.1%} of {len(fac)}")
     if speed:

@@ -10,9 +10,10 @@ Character fit (posed, shaped, per-axis scaled proxies, plain or stylised: big he
 long arms; 1 mm vertex noise, 2 % of faces dropped):
   * Chamfer distance (mean squared, both ways, vertices / character height) between the fitted
     proxy+D and the character; time per fit.
-Correspondence sources: ground truth; "corrupted" (simulated prediction errors: left/right swaps,
-random outliers, jitter — there is no trained network on this branch, so these stand in for
-predicted correspondences and are labelled as such); corrupted + the paper's noise filter
+Correspondence sources: ground truth; "network_predicted" (the shipped garment_corr.onnx /
+body_corr.onnx through sdk.stages, exactly as the pipeline calls them, renders and noise filter
+included; their time is added to the fit's); "corrupted" (simulated prediction errors: left/right
+swaps, random outliers, jitter); corrupted + the paper's noise filter
 (sdk.correspond.noise_filter, characters only); the nearest-point baseline of
 sdk.correspond.baseline (garments).
 Baselines in the same run: the initial alignment alone (robust similarity + per-part Procrustes,
@@ -40,10 +41,8 @@ import sdk.body as sb  # noqa: E402
 from sdk.metrics import chamfer_distance, interpenetration_ratio  # noqa: E402
 from sdk.solve.register import (CharacterFitOptions, GarmentFitOptions,  # noqa: E402
                                 fit_inside_garment, fit_to_character, proxy_outside_garment)
-from sdk.solve.register.fit import _orient_normals, _points_parts  # noqa: E402
+from sdk.solve.register.fit import _orient_normals, initial_alignment  # noqa: E402
 from sdk.solve.register.geom import boundary_vertices  # noqa: E402
-from sdk.solve.register.init import (init_pose_by_parts, robust_similarity,  # noqa: E402
-                                     root_alignment)
 from sdk.solve.register.limits import joint_limits  # noqa: E402
 from sdk.solve.register.synthetic import (corrupt_correspondences, make_character,  # noqa: E402
                                           make_garment)
@@ -65,19 +64,11 @@ def garment_outside(body, verts, g, face_id, bary):
 
 
 def init_only(body, S, targets, w, with_scale):
-    """The alignment a user gets without optimisation: similarity + per-part Procrustes."""
+    """The alignment a user gets without optimisation: similarity + per-part Procrustes
+    (the character fit's own starting point)."""
     lo, hi = joint_limits(body.joint_names)
-    X = S @ body.v_template
-    R0, c0, t0 = robust_similarity(X, targets, w, with_scale=with_scale)
-    part = _points_parts(body, S)
-    root = root_alignment(X, targets, w, part, c0)
-    if root is not None:
-        R0, t0 = root
-    J0 = body.J_template[0]
-    transl = t0 - c0 * (J0 - R0 @ J0)
-    pose = init_pose_by_parts(body, np.zeros(body.B), X, part, (targets - transl) / c0, w, R0,
-                              lo, hi)
-    return body.forward(pose, None, transl, None, np.full(3, c0) if with_scale else None).vertices
+    p = initial_alignment(body, S, targets, w, lo, hi, with_scale=with_scale)
+    return body.forward(p["pose"], None, p["transl"], None, p["scale"] if with_scale else None).vertices
 
 
 def summarise(rows, keys):
@@ -103,7 +94,8 @@ def main():
     seeds = [101] if args.quick else [101, 102]
     gcases = [(k, s) for s in seeds for k in kinds]
     from sdk.correspond.baseline import garment_nearest_proxy
-    grows = {"ground_truth": [], "corrupted_simulated": [], "nearest_point_baseline": [],
+    from sdk.stages import body_correspondence, garment_correspondence
+    grows = {"ground_truth": [], "network_predicted": [], "corrupted_simulated": [], "nearest_point_baseline": [],
              "init_only_gt_baseline": []}
     gt_ref = []
     for kind, seed in gcases:
@@ -113,12 +105,17 @@ def main():
         cf, cb, _ = corrupt_correspondences(body, g.face_id, g.bary, seed=seed, swap_frac=0.03,
                                             outlier_frac=0.02, jitter=0.2)
         nf, nb = garment_nearest_proxy(g.vertices, body)
-        for src, (fid, bary) in (("ground_truth", (g.face_id, g.bary)),
-                                 ("corrupted_simulated", (cf, cb)),
-                                 ("nearest_point_baseline", (nf, nb))):
+        t = time.perf_counter()
+        net = garment_correspondence(g.vertices, g.faces, body)
+        t_net = time.perf_counter() - t
+        assert net.method == "network", net.method
+        for src, (fid, bary, conf) in (("ground_truth", (g.face_id, g.bary, None)),
+                                       ("network_predicted", (net.face_id, net.bary, net.confidence)),
+                                       ("corrupted_simulated", (cf, cb, None)),
+                                       ("nearest_point_baseline", (nf, nb, None))):
             t = time.perf_counter()
-            fit = fit_inside_garment(body, g.vertices, g.faces, fid, bary)
-            dt = time.perf_counter() - t
+            fit = fit_inside_garment(body, g.vertices, g.faces, fid, bary, conf)
+            dt = time.perf_counter() - t + (t_net if src == "network_predicted" else 0.0)
             v = fit.vertices(body)
             grows[src].append(dict(case=f"{kind}/{seed}", seconds=dt,
                                    proxy_outside=int(fit.stats["proxy_outside"]),
@@ -144,7 +141,7 @@ def main():
     from sdk.correspond.noise_filter import noise_filter
     styles = [None, "big_head", "short_legs", "long_arms"]
     cseeds = [201] if args.quick else [201, 202]
-    crows = {k: [] for k in ("ground_truth", "corrupted_simulated", "corrupted_plus_noise_filter",
+    crows = {k: [] for k in ("ground_truth", "network_predicted", "corrupted_simulated", "corrupted_plus_noise_filter",
                              "corrupted_no_robust_kernel_baseline", "init_only_gt_baseline")}
     for seed in cseeds:
         for sty in styles:
@@ -161,16 +158,22 @@ def main():
             nfres = noise_filter(case.vertices, case.faces, T)
             t_nf = time.perf_counter() - t
             w_nf = nfres.valid[case.corr_index].astype(np.float64)
+            t = time.perf_counter()
+            net = body_correspondence(case.vertices, case.faces, body)
+            t_net = time.perf_counter() - t
+            assert net.method == "network", net.method
             srcs = [("ground_truth", case.face_id, case.bary, None, CharacterFitOptions()),
+                    ("network_predicted", net.face_id, net.bary, net.weight, CharacterFitOptions()),
                     ("corrupted_simulated", cf, cb, None, CharacterFitOptions()),
                     ("corrupted_plus_noise_filter", cf, cb, w_nf, CharacterFitOptions()),
                     ("corrupted_no_robust_kernel_baseline", cf, cb, None,
                      CharacterFitOptions(corres_sigma=None))]
             for src, fid, bary, w, opt in srcs:
                 t = time.perf_counter()
-                fit = fit_to_character(body, case.vertices, case.faces, case.corr_index, fid, bary,
-                                       w, options=opt)
-                dt = time.perf_counter() - t + (t_nf if src == "corrupted_plus_noise_filter" else 0)
+                idx = net.char_index if src == "network_predicted" else case.corr_index
+                fit = fit_to_character(body, case.vertices, case.faces, idx, fid, bary, w, options=opt)
+                dt = time.perf_counter() - t + {"corrupted_plus_noise_filter": t_nf,
+                                                "network_predicted": t_net}.get(src, 0.0)
                 v = fit.vertices(body)
                 cd = chamfer_distance(v / h, case.vertices / h)
                 row = dict(case=f"{sty or 'plain'}/{seed}", seconds=dt, chamfer=cd,

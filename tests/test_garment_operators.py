@@ -1,5 +1,4 @@
 """Operators of sdk.correspond.operators on a deliberately broken garment-like mesh."""
-import time
 
 import numpy as np
 import pytest
@@ -151,7 +150,6 @@ def test_cache_roundtrip(tmp_path, mesh):
     opt = OperatorOptions(k_eig=16)
     a = compute_operators(V, F, opt, cache_dir=tmp_path)
     assert len(list(tmp_path.glob("*.npz"))) == 1
-    t0 = time.perf_counter()
     b = compute_operators(V, F, opt, cache_dir=tmp_path)
     assert b.key == a.key and np.array_equal(a.evecs, b.evecs) and np.array_equal(a.grad_idx, b.grad_idx)
     V2 = V.copy()

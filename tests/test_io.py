@@ -1,6 +1,4 @@
 import os
-import struct
-import json
 
 import numpy as np
 import pytest

@@ -2,7 +2,7 @@ import numpy as np
 import trimesh
 
 from sdk import metrics
-from sdk.geometry import InsideTester, VoxelInside, WindingIndex, closest_point_on_triangles
+from sdk.geometry import InsideTester, WindingIndex, closest_point_on_triangles
 
 from conftest import external
 

@@ -1,6 +1,5 @@
 """End-to-end on the bundled demo assets (one cold run shared by the module's tests)."""
 import json
-import os
 
 import numpy as np
 import pytest

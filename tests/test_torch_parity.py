@@ -5,7 +5,6 @@ exists (``setup.sh --train``, which CI runs) this test runs them in it and requi
 """
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest

@@ -830,7 +830,6 @@ def triangulate_piece(piece: PieceSpec, grid: Grid, rng: np.random.Generator, se
         if len(tri) == 0:
             continue
         # local -> global indices
-        nsh = len(sidx)
         gl = np.concatenate([sidx, nbase + np.arange(len(loc))])
         tri_g = gl[tri]
         if p.side == "back":

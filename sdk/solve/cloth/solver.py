@@ -494,7 +494,6 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     g = np.asarray(opts.gravity, dtype=np.float64)
     x = x0.copy()
     v = np.zeros_like(x)
-    gap = np.full(N, np.inf)      # signed body distance after the last contact step
     stats = {k: np.zeros(T) for k in STAT_NAMES}
     frames = np.zeros((T, N, 3), np.float32) if opts.keep_frames else None
     tm = dict(setup=time.perf_counter() - t_start, character_sdf=tm_sdf, frame_queries=0.0,

@@ -249,6 +249,26 @@ def _whitened_rounds(body, obj, params, active, w_data, prior_diag, rounds, maxe
 
 # ---- proxy+D to a character ---------------------------------------------------------------
 
+def initial_alignment(body, S, Y, w, lo, hi, with_scale: bool = True) -> dict:
+    """The character fit's starting point (no optimisation): a robust similarity gives the root
+    rotation, uniform scale and translation, then per-part Procrustes the joint rotations.
+    S (M,V) sparse barycentric map to the proxy, Y (M,3) m targets, w (M,) weights; lo/hi the
+    joint limits; ``with_scale=False`` keeps the uniform scale at 1. Returns body parameters
+    (pose, betas=0, transl, scale (3,), displacement=None)."""
+    betas = np.zeros(body.B)
+    X = S @ body.v_template
+    R0, c0, t0 = robust_similarity(X, Y, w, with_scale=with_scale)
+    part = _points_parts(body, S)
+    root = root_alignment(X, Y, w, part, c0)
+    if root is not None:
+        R0, t0 = root
+    J0 = body.J_template[0]
+    transl = t0 - c0 * (J0 - R0 @ J0)
+    scale = np.full(3, c0)
+    pose = init_pose_by_parts(body, betas, X, part, (Y - transl) / scale, w, R0, lo, hi)
+    return dict(pose=pose, betas=betas, transl=transl, scale=scale, displacement=None)
+
+
 def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary, weight=None,
                      options: CharacterFitOptions | None = None) -> ProxyDFit:
     """Fit proxy+D (theta_b, beta_b, d, s, transl) to a character.
@@ -265,25 +285,14 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
         raise OptionsError(f"correspondences: char_index out of range [0, {len(cv)})")
     face_id, bary, w = _check_corr(body, face_id, bary, weight, len(char_index), "correspondences")
     rng = np.random.default_rng(opt.seed)
-    V, B = body.V, body.B
+    V = body.V
     S = bary_matrix(body.faces, face_id, bary, V)
     Y = cv[char_index]
     lo, hi = joint_limits(body.joint_names)
 
-    # 1. robust similarity -> root rotation, uniform scale, translation
-    betas = np.zeros(B)
-    X = S @ body.v_template
-    R0, c0, t0 = robust_similarity(X, Y, w, with_scale=True)
-    part = _points_parts(body, S)
-    root = root_alignment(X, Y, w, part, c0)
-    if root is not None:
-        R0, t0 = root
-    J0 = body.J_template[0]
-    transl = t0 - c0 * (J0 - R0 @ J0)
-    scale = np.full(3, c0)
-    # 2. per-part Procrustes
-    pose = init_pose_by_parts(body, betas, X, part, (Y - transl) / scale, w, R0, lo, hi)
-    params = dict(pose=pose, betas=betas, transl=transl, scale=scale, displacement=None)
+    # 1.-2. robust similarity + per-part Procrustes
+    params = initial_alignment(body, S, Y, w, lo, hi)
+    c0 = float(params["scale"][0])
 
     priors = Priors(shape=opt.w_shape, shape_box=opt.w_shape_box,
                     shape_radius=opt.shape_radius, scale=opt.w_scale,
