@@ -49,6 +49,7 @@ from .terms import (CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenalt
 class CharacterFitOptions:
     """Weights (data terms are weighted means of squared metres) and schedule of fit_to_character."""
     w_corres: float = 1.0
+    w_corres_disp: float | None = None     # correspondence weight once d is free (None = w_corres)
     w_b2s: float = 1.0
     w_s2b: float = 1.0
     w_shape: float = 1e-9
@@ -65,7 +66,8 @@ class CharacterFitOptions:
     n_b2s: int = 6000                      # character points used by L_b2s (subsampled)
     n_s2b: int = 4000                      # proxy vertices used by L_s2b before d is added
     trim: float = 3.0                      # drop pairs beyond trim x median distance ...
-    trim_min: float = 0.02                 # ... but never below this (m)
+    trim_min: float = 0.1                  # ... but never below this (m): a 2 cm floor left
+                                           # misplaced limbs unpulled (network corr. CD 3.4e-4 -> 5.4e-5)
     outer_pose: int = 4                    # ICP rounds for (theta, beta, s)
     outer_disp: int = 2                    # ICP rounds with d
     corres_rounds: int = 6                 # whitened L-BFGS restarts on the correspondences
@@ -338,14 +340,14 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
 
     w_data = opt.w_corres + opt.w_b2s + opt.w_s2b
 
-    def icp(params, rounds, active, s2b_idx, maxeval, label, scales=None):
+    def icp(params, rounds, active, s2b_idx, maxeval, label, scales=None, w_corres=opt.w_corres):
         info = {}
         for r in range(rounds):
             A = whitening(body, params, active[:4], w_data, dict(
                 prior_diag, betas=prior_diag["betas"] + _box_curvature(params, obj.priors)),
                 jac_body=_jac_body(body))
             b2s, s2b, info = pair_terms(params, s2b_idx)
-            obj.terms = {"corres": (opt.w_corres, corr), "b2s": (opt.w_b2s, b2s),
+            obj.terms = {"corres": (w_corres, corr), "b2s": (opt.w_b2s, b2s),
                          "s2b": (opt.w_s2b, s2b)}
             f_before = obj(params, want_grad=False)[0]
             params, rep = run_lbfgs(obj, params, active, scales, whiten=A, maxeval=maxeval,
@@ -366,7 +368,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
         info = {}
         for r in range(opt.outer_disp):
             b2s, s2b, info = pair_terms(params, np.arange(V))
-            obj.terms = {"corres": (opt.w_corres, corr), "b2s": (opt.w_b2s, b2s),
+            obj.terms = {"corres": (w_corres_disp, corr), "b2s": (opt.w_b2s, b2s),
                          "s2b": (opt.w_s2b, s2b)}
             f_round = obj(params, want_grad=False)[0]
             for k in range(opt.disp_sweeps):
@@ -399,6 +401,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
         return params, info
 
     # 5. + displacement d (rest frame) with |d|^2 and Laplacian priors
+    w_corres_disp = opt.w_corres if opt.w_corres_disp is None else opt.w_corres_disp
     d = np.zeros((V, 3))
     if opt.fit_displacement:
         L = uniform_laplacian(body.faces, V)
@@ -423,7 +426,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
             params, info = disp_alternating(params, polish=sc)
         else:
             params, info = icp(params, opt.outer_disp, active + ("displacement",), np.arange(V),
-                               opt.maxeval_disp, "disp_icp", sc)
+                               opt.maxeval_disp, "disp_icp", sc, w_corres=w_corres_disp)
         d = obj.fine_displacement(params["displacement"])
         params["displacement"] = d
 
