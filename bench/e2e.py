@@ -5,6 +5,10 @@ the warm cache (only the cloth stage runs). Baseline in the same run: the "neare
 pipeline (both correspondence networks replaced by nearest-point projection onto the proxy),
 reported with its interpenetration ratio so accuracy and time read as ratios.
 
+Pairs: the bundled demo (6k-vertex t-shirt, 13k-vertex stylised character) and, for the goal
+sizes (10k-vertex garment, 20k-vertex character), the third-party GarmentCode shorts (9,216 v,
+box mesh) on the Fourier GR3 robot (18,599 v) from shared/data/external.
+
     OMP_NUM_THREADS=2 PYTHONPATH=. .venv/bin/python bench/e2e.py [--garment G --character C]
 Writes bench/results/e2e.json.
 """
@@ -31,21 +35,22 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--garment", default=DEMO_GARMENT)
-    ap.add_argument("--character", default=DEMO_CHARACTER)
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "e2e.json"))
-    a = ap.parse_args(argv)
+EXT = ROOT.parent / "shared" / "data" / "external"
+PAIRS = {"demo": (DEMO_GARMENT, DEMO_CHARACTER),
+         "goal_size": (str(EXT / "garments" / "sample_shorts.obj"), str(EXT / "bodies" / "fourier_gr3_walking.obj"))}
+STAGES = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth"]
+
+
+def run_pair(garment: str, character: str) -> tuple[dict, dict]:
     rows = {}
     with tempfile.TemporaryDirectory() as cache:
         opts = DressOptions(cache_dir=cache, quiet=True)
         t = time.perf_counter()
-        cold = dress(a.garment, a.character, opts)
+        cold = dress(garment, character, opts)
         rows["cold"] = dict(total_s=time.perf_counter() - t, stages=cold.log.timings_s, cache=cold.log.cache,
                             metrics=cold.metrics, fallbacks=cold.log.fallbacks)
         t = time.perf_counter()
-        warm = dress(a.garment, a.character, opts)
+        warm = dress(garment, character, opts)
         rows["warm"] = dict(total_s=time.perf_counter() - t, stages=warm.log.timings_s, cache=warm.log.cache)
         t = time.perf_counter()
         rs = resize(warm, 1.05)
@@ -55,34 +60,49 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as cache:
         t = time.perf_counter()
         try:
-            base = dress(a.garment, a.character, DressOptions(cache_dir=cache, quiet=True, correspondence="nearest"))
+            base = dress(garment, character, DressOptions(cache_dir=cache, quiet=True, correspondence="nearest"))
             rows["baseline_nearest_point"] = dict(total_s=time.perf_counter() - t, stages=base.log.timings_s,
                                                   metrics=base.metrics)
         except LuivitonError as e:  # the baseline may not even produce a result
             rows["baseline_nearest_point"] = dict(total_s=time.perf_counter() - t, stages={},
                                                   error=f"{type(e).__name__}: {e}")
-    info = dict(garment=os.path.relpath(a.garment, ROOT), character=os.path.relpath(a.character, ROOT),
+    info = dict(garment=os.path.relpath(garment, ROOT), character=os.path.relpath(character, ROOT),
                 garment_vertices=int(sum(len(x.vertices) for x in cold.garments)),
-                character_vertices=int(len(cold.character.vertices)), peak_memory_mb=peak_mb(),
-                goals=dict(cold_s=60, resize_s=5))
-    print(f"garment {info['garment']} ({info['garment_vertices']} v) on {info['character']} "
-          f"({info['character_vertices']} v); peak memory {info['peak_memory_mb']:.0f} MB")
-    stage_names = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth"]
-    print(f"{'run':24s}" + "".join(f"{s:>14s}" for s in stage_names) + f"{'total s':>10s}{'interpen.':>11s}")
+                character_vertices=int(len(cold.character.vertices)),
+                peak_memory_mb_so_far=peak_mb(), goals=dict(cold_s=60, resize_s=5))
+    return info, rows
+
+
+def print_pair(name: str, info: dict, rows: dict) -> None:
+    print(f"\n[{name}] garment {info['garment']} ({info['garment_vertices']} v) on {info['character']} "
+          f"({info['character_vertices']} v); peak memory so far {info['peak_memory_mb_so_far']:.0f} MB")
+    print(f"{'run':24s}" + "".join(f"{s:>14s}" for s in STAGES) + f"{'total s':>10s}{'interpen.':>11s}")
     for k, r in rows.items():
         ip = r.get("metrics", {}).get("interpenetration_ratio")
         if "error" in r:
-            continue
-        print(f"{k:24s}" + "".join(f"{r['stages'].get(s, float('nan')):14.2f}" for s in stage_names)
-              + f"{r['total_s']:10.2f}" + (f"{ip:11.4f}" if ip is not None else f"{'':11s}"))
-    for k, r in rows.items():
-        if "error" in r:
             print(f"{k}: failed ({r['error'][:120]})")
+            continue
+        print(f"{k:24s}" + "".join(f"{r['stages'].get(s, float('nan')):14.2f}" for s in STAGES)
+              + f"{r['total_s']:10.2f}" + (f"{ip:11.4f}" if ip is not None else f"{'':11s}"))
     print(f"resize / cold time ratio: {rows['resize_1.05']['total_s'] / rows['cold']['total_s']:.3f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--garment", help="one pair instead of the default two")
+    ap.add_argument("--character")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "e2e.json"))
+    a = ap.parse_args(argv)
+    pairs = {"custom": (a.garment, a.character)} if a.garment and a.character else PAIRS
+    out = {}
+    for name, (g, c) in pairs.items():
+        info, rows = run_pair(g, c)
+        print_pair(name, info, rows)
+        out[name] = dict(info=info, runs=rows)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
-        json.dump(dict(info=info, runs=rows), f, indent=1, default=float)
-    return rows
+        json.dump(out, f, indent=1, default=float)
+    return out
 
 
 if __name__ == "__main__":

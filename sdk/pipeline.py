@@ -158,6 +158,11 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
                      lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
 
+    # per-character collider structures, shared by the drape, a later resize and the metrics
+    sdf_key = hash_arrays(ckey, "character_sdf_v1")
+    colliders = cache.memory.setdefault(("colliders", sdf_key), stages.CharacterColliders(
+        character, lambda: cache.run("character_sdf", sdf_key, stages.CharacterSDF,
+                                     lambda: stages.CharacterSDF.build(character))))
     materials = [g.material if opts.material is None else opts.material for g in garments]
     clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
                         {"cloth_stage": 2, "size": opts.size, "materials": materials, "frames": opts.frames,
@@ -166,12 +171,13 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     if resize_from is None:
         cloth = cache.run("cloth", clkey, stages.ClothResult,
                           lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
-                                               gcorr))
+                                               gcorr, colliders))
     else:
         prev_key, prev = resize_from
         clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
         cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts))
+                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
+                                                        colliders))
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
@@ -180,7 +186,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     log.timings_s["total"] = time.perf_counter() - t_all
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
-    metrics = stages.dressing_metrics(verts, garments, character, cloth)
+    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
     metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
     return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,

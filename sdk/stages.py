@@ -56,6 +56,54 @@ class BodyCorrespondence:
     info: dict = field(default_factory=dict)
 
 
+@dataclass
+class CharacterSDF:
+    """The cloth solver's signed-distance grid of a character (a cached stage: 2-6 s to build on
+    a 13-20k-vertex character, reused by every garment and every resize on it).
+    phi (X,Y,Z) float32 m (negative inside), origin (3,) m (centre of voxel 0), h m."""
+
+    phi: np.ndarray
+    origin: np.ndarray
+    h: float
+
+    @classmethod
+    def build(cls, character) -> "CharacterSDF":
+        from .solve.cloth import character_sdf
+
+        g = character_sdf(character.vertices, character.faces)
+        return cls(phi=g.phi, origin=g.origin, h=g.h)
+
+    def grid(self):
+        from .solve.cloth.sdf import VoxelSDF
+
+        return VoxelSDF.from_grid(self.phi, self.origin, self.h)
+
+
+class CharacterColliders:
+    """What every garment dressed on one character reuses, made on first use: the cloth
+    solver's signed-distance grid (``load_sdf``: a function returning a :class:`CharacterSDF`,
+    e.g. through the stage cache) and the inside tester of the metrics (memory only)."""
+
+    def __init__(self, character, load_sdf=None):
+        self._character = character
+        self._load_sdf = load_sdf or (lambda: CharacterSDF.build(character))
+        self._sdf = None
+        self._inside = None
+
+    @property
+    def sdf(self):
+        if self._sdf is None:
+            self._sdf = self._load_sdf().grid()
+        return self._sdf
+
+    @property
+    def inside(self):
+        if self._inside is None:
+            from .geometry import InsideTester
+            self._inside = InsideTester.build(self._character.vertices, self._character.faces)
+        return self._inside
+
+
 def garment_correspondence(vertices, faces, body, method: str = "auto") -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
     if method == "auto" and os.path.exists(GARMENT_MODEL):
@@ -181,7 +229,8 @@ def sewing_pose(body, params: dict) -> dict:
 
 
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
-          body, opts, progress, gcorr: GarmentCorrespondence | None = None) -> "ClothResult":
+          body, opts, progress, gcorr: GarmentCorrespondence | None = None,
+          colliders: CharacterColliders | None = None) -> "ClothResult":
     """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
     and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``).
 
@@ -202,11 +251,13 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     seq = make_transition(body, start, cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
                           character_vertices=character.vertices, character_faces=character.faces,
                           character_frames=opts.character_frames)
+    if colliders is not None and seq.character_frames > 0:
+        seq.character_sdf = colliders.sdf
     if repair.rest_triangles is not None:
         pre = np.repeat(seq.vertices[:1], SEW_FRAMES, axis=0)
         seq = BodySequence(np.concatenate([pre, seq.vertices]), seq.faces, seq.scale,
                            np.concatenate([np.zeros(SEW_FRAMES), seq.alpha]), seq.character_vertices,
-                           seq.character_faces, seq.character_frames)
+                           seq.character_faces, seq.character_frames, seq.character_sdf)
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size,
@@ -224,7 +275,7 @@ RESIZE_FRAMES = 10  # static frames on the character to re-settle a resized garm
 
 
 def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials: list, cfit: ProxyDFit,
-                   character, body, opts) -> "ClothResult":
+                   character, body, opts, colliders: CharacterColliders | None = None) -> "ClothResult":
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
@@ -236,7 +287,8 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     repair = repair_box_mesh_rest(outfit["vertices"], F)
     end = cfit.vertices(body)
     seq = BodySequence(np.repeat(end[None], RESIZE_FRAMES, axis=0), body.faces, np.asarray(cfit.s),
-                       np.ones(RESIZE_FRAMES), character.vertices, character.faces, RESIZE_FRAMES)
+                       np.ones(RESIZE_FRAMES), character.vertices, character.faces, RESIZE_FRAMES,
+                       colliders.sdf if colliders is not None else None)
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
@@ -247,11 +299,11 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     return res
 
 
-def dressing_metrics(verts: list, garments: list, character, cloth) -> dict:
-    from .geometry import InsideTester
+def dressing_metrics(verts: list, garments: list, character, cloth,
+                     colliders: CharacterColliders | None = None) -> dict:
     from .metrics import strain_stats
 
-    tester = InsideTester.build(character.vertices, character.faces)
+    tester = (colliders or CharacterColliders(character)).inside
     out = {}
     allv = np.concatenate(verts)
     out["interpenetration_ratio"] = float(tester(allv).mean())

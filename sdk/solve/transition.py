@@ -42,6 +42,8 @@ class BodySequence:
     character_vertices (Vc,3) / character_faces (Fc,3): the real character mesh, or None.
     character_frames: how many of the last frames collide with the character mesh instead
     of the proxy (0 when there is no character mesh).
+    character_sdf: a prebuilt ``VoxelSDF`` of that character mesh (optional; the solver builds
+    one when None, so a caller dressing many garments on one character builds it once).
     """
     vertices: np.ndarray
     faces: np.ndarray
@@ -50,6 +52,7 @@ class BodySequence:
     character_vertices: np.ndarray | None = None
     character_faces: np.ndarray | None = None
     character_frames: int = 0
+    character_sdf: object | None = None
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=np.float64)

@@ -34,6 +34,16 @@ class VoxelSDF:
         self.h = float(vi.h)
         self.shape = np.array(self.phi.shape)
 
+    @classmethod
+    def from_grid(cls, phi: np.ndarray, origin: np.ndarray, h: float) -> "VoxelSDF":
+        """Rebuild from a stored grid: phi (X,Y,Z) m, origin (3,) m of voxel (0,0,0)'s centre."""
+        self = cls.__new__(cls)
+        self.phi = np.asarray(phi, dtype=np.float32)
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self.h = float(h)
+        self.shape = np.array(self.phi.shape)
+        return self
+
     def sample(self, points: np.ndarray):
         """Trilinear phi (M,) and its gradient (M,3) (unnormalised) at points (M,3); outside
         the grid phi is large and positive."""

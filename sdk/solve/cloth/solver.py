@@ -425,6 +425,14 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
 
 
 # ----------------------------------------------------------------------------- simulate
+def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_voxel) -> VoxelSDF:
+    """The signed-distance grid :func:`simulate` builds for a character mesh (same face
+    cleaning), for callers that dress several garments on one character
+    (``BodySequence.character_sdf``)."""
+    topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
+    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, voxel)
+
+
 def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
              options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
              piece_names=None, pins: Pins | None = None, rest_triangles=None) -> ClothResult:
@@ -481,7 +489,10 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         char_topo = SurfaceTopology(body_sequence.character_faces,
                                     body_sequence.character_vertices, opts.sample_spacing,
                                     "character")
-        if opts.character_sdf_voxel > 0:
+        prebuilt = body_sequence.character_sdf
+        if prebuilt is not None and opts.character_sdf_voxel > 0 and abs(prebuilt.h - opts.character_sdf_voxel) < 1e-9:
+            char_topo.sdf = prebuilt
+        elif opts.character_sdf_voxel > 0:
             ts = time.perf_counter()
             char_topo.sdf = VoxelSDF(body_sequence.character_vertices, char_topo.faces,
                                      opts.character_sdf_voxel)
