@@ -165,7 +165,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                      lambda: stages.CharacterSDF.build(character))))
     materials = [g.material if opts.material is None else opts.material for g in garments]
     clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
-                        {"cloth_stage": 2, "size": opts.size, "materials": materials, "frames": opts.frames,
+                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
     if resize_from is None:
@@ -177,7 +177,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
         clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
         cloth = cache.run("cloth", clkey, stages.ClothResult,
                           lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
-                                                        colliders))
+                                                        colliders, gcorr))
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "

@@ -200,6 +200,27 @@ def arm_coverage(corr: GarmentCorrespondence, body) -> float:
     return float(np.isin(part, ARM_PARTS).mean())
 
 
+UPPER_PARTS = (6, 9, 12, 13, 14, 15) + ARM_PARTS   # spine2 and above
+WAIST_BAND = 0.03        # m below the garment's highest open edge that counts as its waistband
+WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth can still slide
+
+
+def waistband(vertices, faces, corr: GarmentCorrespondence, body) -> np.ndarray:
+    """Vertex ids of a bottom's waistband (trousers, shorts, skirts: < 5 % of the garment on the
+    upper body): its open-edge vertices within WAIST_BAND of the highest one. Empty for other
+    garments (shoulders hold tops and dresses up)."""
+    from .solve.register.geom import boundary_vertices
+
+    part = np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
+    if np.isin(part, UPPER_PARTS).mean() >= 0.05:
+        return np.zeros(0, dtype=np.int64)
+    bnd = np.nonzero(boundary_vertices(np.asarray(faces), len(vertices)))[0]
+    if len(bnd) == 0:
+        return bnd
+    y = np.asarray(vertices)[bnd, 1]
+    return np.sort(bnd[y >= y.max() - WAIST_BAND])
+
+
 def sewing_pose(body, params: dict) -> dict:
     """The fitted inside-garment pose with both upper arms raised to horizontal.
 
@@ -238,7 +259,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     triangles and SEW_FRAMES static frames on the fitted proxy first, so their seams close
     around the body before it starts to move.
     """
-    from .solve.cloth import ClothOptions, simulate
+    from .solve.cloth import ClothOptions, Pins, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence, make_transition
 
@@ -261,10 +282,19 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size,
+                         weightless_frames=SEW_FRAMES if repair.rest_triangles is not None else 0,
                          **QUALITY[opts.quality])
+    # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
+    # on a slim character slides down the legs
+    waist = waistband(outfit["vertices"], F, gcorr, body) if gcorr is not None else np.zeros(0, np.int64)
+    pins = None
+    if len(waist):
+        pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
+                    start_frame=SEW_FRAMES if repair.rest_triangles is not None else 0)
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
+                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins)
+    res.info["waistband_vertices"] = int(len(waist))
     if repair.rest_triangles is not None:
         res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
                                    "sew_frames": SEW_FRAMES, "arms_raised": bool(raised)}
@@ -275,11 +305,12 @@ RESIZE_FRAMES = 10  # static frames on the character to re-settle a resized garm
 
 
 def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials: list, cfit: ProxyDFit,
-                   character, body, opts, colliders: CharacterColliders | None = None) -> "ClothResult":
+                   character, body, opts, colliders: CharacterColliders | None = None,
+                   gcorr: GarmentCorrespondence | None = None) -> "ClothResult":
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
-    from .solve.cloth import ClothOptions, simulate
+    from .solve.cloth import ClothOptions, Pins, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence
 
@@ -292,10 +323,13 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
+    waist = waistband(outfit["vertices"], F, gcorr, body) if gcorr is not None else np.zeros(0, np.int64)
     res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles)
+                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,
+                   pins=Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE) if len(waist) else None)
     res.info["resized_from_previous_drape"] = True
+    res.info["waistband_vertices"] = int(len(waist))
     return res
 
 

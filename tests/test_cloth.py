@@ -176,6 +176,39 @@ def test_pins_hold_and_follow_targets():
     np.testing.assert_allclose(rb.vertices[::4, 1] - band[0][::4, 1], 0.1, atol=2e-3)
 
 
+def test_late_soft_pins_and_weightless_frames():
+    v, f = grid_sheet(15, 0.5, y=1.0)
+    far_v, far_f = icosphere(1, 0.05, (0, -5, 0))
+    T = 20
+    body = BodySequence.static(far_v, far_f, T)
+    corners = np.array([0, 14])
+    # weightless first 5 frames: nothing moves; soft pins from frame 10 hold where they are then
+    r = simulate(v, f, v, body, ClothOptions(**FAST, keep_frames=True, weightless_frames=5),
+                 pins=Pins(corners, attach_to_body=True, compliance=1e-6, start_frame=10))
+    np.testing.assert_allclose(r.frames[4], v, atol=1e-9)
+    assert r.frames[9][corners, 1].max() < 1.0 - 1e-3            # free (falling) before frame 10
+    np.testing.assert_allclose(r.frames[-1][corners], r.frames[10][corners], atol=2e-3)
+    assert r.vertices[:, 1].min() < r.frames[10][:, 1].min() - 0.05  # the rest keeps falling
+    with pytest.raises(OptionsError, match="start_frame"):
+        simulate(v, f, v, body, ClothOptions(**FAST), pins=Pins(corners, start_frame=3))  # hard + late
+
+
+def test_waistband_only_for_bottoms():
+    from sdk.body import load_default_body
+    from sdk.stages import garment_correspondence, waistband
+    from sdk.solve.register.synthetic import make_garment
+
+    body = load_default_body()
+    for kind, expect in (("shorts", True), ("trousers", True), ("shirt", False)):
+        g = make_garment(body, 7, kind)
+        corr = garment_correspondence(g.vertices, g.faces, body, method="nearest")
+        w = waistband(g.vertices, g.faces, corr, body)
+        assert (len(w) > 0) == expect, kind
+        if expect:   # the top open edge, around the waist
+            assert np.ptp(g.vertices[w, 1]) <= 0.03 + 1e-9
+            assert g.vertices[w, 1].min() > np.percentile(g.vertices[:, 1], 90)
+
+
 def test_non_manifold_multi_piece_garment_runs_without_nan():
     sv, sf = icosphere(3, 0.2)
     a, fa = grid_sheet(12, 0.5, y=0.23)

@@ -50,11 +50,14 @@ class Pins:
     positions, or (T,K,3) one per frame (blended over substeps).  attach_to_body: the pins
     ride on the body surface point they start nearest to (plus their initial offset), e.g.
     a waistband.  compliance 0 = hard pins (infinite mass); > 0 = soft attachment (m/N).
+    start_frame: the pins act from this frame on (attached pins bind to the body where the
+    garment is then, e.g. after a box mesh's sewing frames); before it they are free.
     """
     indices: np.ndarray
     targets: np.ndarray | None = None
     attach_to_body: bool = False
     compliance: float = 0.0
+    start_frame: int = 0
 
 
 @dataclass
@@ -85,6 +88,8 @@ class ClothOptions:
       (in a moving frame, so it adds no momentum); fades to 0 at follow_radius from it.
     resize: None, a uniform factor, [sx, sy, sz], or "auto" (the sequence's fitted scale s):
       scales the rest shape (rest lengths and rest bending angles).
+    weightless_frames: no gravity on the first this many frames (a box mesh's seams close on
+      the body before its weight can pull it down the legs).
     collision_band: cloth vertices farther than this (plus the frame's motion) from the body
       skip the per-substep contact test.
     k_candidates: candidate triangles per vertex per frame.  sample_spacing: surface sample
@@ -109,6 +114,7 @@ class ClothOptions:
     method: str = "gauss_seidel"
     relaxation: float = 1.5
     gravity: tuple = (0.0, -9.81, 0.0)
+    weightless_frames: int = 0
     body_thickness: float = 0.004
     max_pushout: float = 0.001
     friction_scale: float = 1.0
@@ -161,6 +167,7 @@ class ClothOptions:
         num("k_near", 1, 32, integer=True)
         num("sample_spacing", 0, strict_lo=True)
         num("character_sdf_voxel", 0)
+        num("weightless_frames", 0, integer=True)
         if self.damping is not None:
             num("damping", 0)
         if self.method not in ("jacobi", "gauss_seidel"):
@@ -421,6 +428,9 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
             raise OptionsError("pins.targets holds non-finite values")
     if not pins.compliance >= 0:
         raise OptionsError(f"pins.compliance: must be >= 0, got {pins.compliance}")
+    if not (0 <= int(pins.start_frame) < n_frames) or (pins.start_frame > 0 and pins.compliance == 0):
+        raise OptionsError(f"pins.start_frame: must be in [0, {n_frames}) and needs soft pins "
+                           f"(compliance > 0) when > 0, got {pins.start_frame}")
     return idx, tg
 
 
@@ -558,8 +568,11 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                            opts.substeps, opts.max_substeps))
         h = dt / nsub
         h2 = h * h
-        if attach is None and pins is not None and pins.attach_to_body:
-            attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x0[pin_idx] - pr0.closest[pin_idx],
+        pins_on = pin_idx is not None and k >= pins.start_frame
+        if pins_on and k == pins.start_frame > 0 and pins.targets is None:
+            pin_tg = np.repeat(x[pin_idx][None], T, axis=0)   # "hold" = where they are now
+        if attach is None and pins_on and pins.attach_to_body:
+            attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x[pin_idx] - pr0.closest[pin_idx],
                       topo, ~np.isfinite(pr0.dist[pin_idx]))
         fol = None
         dBsT = dBT * (1.0 / nsub) if moving else None      # body motion per substep (3,V)
@@ -578,7 +591,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         dn = end_surf.normals - n0 if moving else None
         tm["frame_queries"] += time.perf_counter() - tf
         decay = np.exp(-G.damping * h)[:, None]
-        gstep = g * h * free[:, None]
+        gstep = (g if k >= opts.weightless_frames else 0.0 * g) * h * free[:, None]
         vmax2 = opts.max_velocity ** 2
         max_step2 = (opts.max_velocity * h) ** 2
         n_cc = 0
@@ -595,7 +608,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 xp[fol] += shift
                 x_old = x.copy()
                 x_old[fol] += shift          # moving frame: carried motion is not velocity
-            if pin_idx is not None:
+            if pins_on:
                 tgt = _pin_target_at(pin_tg, k, t1, attach, BsT, topo, last_tgt)
                 last_tgt = tgt
                 if hard:
@@ -611,7 +624,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                 G.stretch.project(xp, h2, opts.stretch_iterations)
                 if do_bend:
                     G.bend.project(xp, hb2)
-                if pin_idx is not None and not hard:
+                if pins_on and not hard:
                     a = pins.compliance / h2
                     wp = w[pin_idx]
                     xp[pin_idx] += (tgt - xp[pin_idx]) * (wp / (wp + a + _EPS))[:, None]
