@@ -202,6 +202,7 @@ class WindingIndex:
     radius: np.ndarray
     dipole: np.ndarray
     beta: float = 2.0
+    CHUNK = 16384
 
     @classmethod
     def build(cls, vertices, faces, leaf_size: int = 16, beta: float = 2.0) -> "WindingIndex":
@@ -265,12 +266,19 @@ class WindingIndex:
             if leaf.any():
                 lp, ln = pm[leaf], nd[leaf]
                 cnt = self.stop[ln] - self.start[ln]
-                rp = np.repeat(lp, cnt)
-                # face positions start[ln] .. stop[ln] for each pair, flattened
-                off = np.repeat(self.start[ln] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
-                t = tri[off]
-                om = _solid_angles(P[rp], t[:, 0], t[:, 1], t[:, 2])
-                out += np.bincount(rp, weights=om, minlength=len(P)) / (4 * np.pi)
+                # exact sums in chunks of ~CHUNK solid angles: the temporaries stay in cache
+                # (one batch of millions of pairs is several times slower)
+                bounds = np.searchsorted(np.cumsum(cnt), np.arange(self.CHUNK, cnt.sum(), self.CHUNK))
+                for lo, hi in zip(np.r_[0, bounds], np.r_[bounds, len(ln)]):
+                    if hi <= lo:
+                        continue
+                    c = cnt[lo:hi]
+                    rp = np.repeat(lp[lo:hi], c)
+                    # face positions start[ln] .. stop[ln] for each pair, flattened
+                    off = np.repeat(self.start[ln[lo:hi]] - np.r_[0, np.cumsum(c)[:-1]], c) + np.arange(c.sum())
+                    t = tri[off]
+                    om = _solid_angles(P[rp], t[:, 0], t[:, 1], t[:, 2])
+                    out += np.bincount(rp, weights=om, minlength=len(P)) / (4 * np.pi)
             inner = ~far & ~leaf
             pm = np.repeat(pm[inner], 2)
             nd = self.child[nd[inner]].ravel()
