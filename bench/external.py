@@ -1,12 +1,13 @@
 """Third-party sample pairs: every GarmentCode garment x every robot in shared/data/external,
 each dressed by the real command line, `luiviton dress ... --json`, in its own process.
 
+Baseline in the same run, per pair: the same command with `--correspondence nearest` (both
+networks replaced by nearest-point projection onto the proxy; its own cache).
 Per pair: success (or the typed error and its one-line message; exit code 3 or a traceback
 counts as a crash and is reported as such), interpenetration ratio of the written OBJ against the
 real character mesh (measured here, independently of the SDK's own metric), mean |edge strain|,
 character-fit Chamfer, seconds (garment stages are cached across characters through
---cache-dir, as in production), fallbacks and warnings. Baseline in the same run: the garment as
-given (box mesh, undressed) against the same character - what a user has before dressing.
+--cache-dir, as in production), fallbacks and warnings.
 
     OMP_NUM_THREADS=2 PYTHONPATH=. .venv/bin/python bench/external.py [--quick]
 Writes bench/results/external.json and the outputs under out/external/ (not committed).
@@ -33,8 +34,10 @@ EXT = ROOT.parent / "shared" / "data" / "external"
 CLI = [sys.executable, "-m", "sdk.cli"]
 
 
-def run_pair(gp: str, bp: str, out_dir: Path, cache: str, quick: bool) -> tuple[int, dict | None, str, float]:
-    cmd = CLI + ["dress", gp, bp, "-o", str(out_dir), "--cache-dir", cache, "--json", "--quiet"]
+def run_pair(gp: str, bp: str, out_dir: Path, cache: str, quick: bool,
+             corr: str = "auto") -> tuple[int, dict | None, str, float]:
+    cmd = CLI + ["dress", gp, bp, "-o", str(out_dir), "--cache-dir", cache, "--json", "--quiet",
+                 "--correspondence", corr]
     if quick:
         cmd += ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
     t = time.perf_counter()
@@ -47,51 +50,64 @@ def run_pair(gp: str, bp: str, out_dir: Path, cache: str, quick: bool) -> tuple[
     return r.returncode, manifest, r.stderr, dt
 
 
+def dress_once(gp, bp, out_dir, cache, quick, tester, corr) -> dict:
+    """One `luiviton dress` run; the interpenetration is re-measured on the written OBJ."""
+    code, man, err, dt = run_pair(gp, bp, out_dir, cache, quick, corr)
+    row = dict(exit_code=code, seconds=dt)
+    if code == 0 and man and man.get("ok"):
+        # independent check on the file a user gets, in the character's own frame
+        dressed = load_garment(man["outputs"]["obj"])
+        m = man["metrics"]
+        row.update(ok=True, interpenetration=float(tester(dressed.vertices).mean()),
+                   interpenetration_sdk=m["interpenetration_ratio"],
+                   mean_abs_strain=m[f"{Path(gp).stem}.mean_abs_strain"],
+                   character_fit_chamfer=m.get("character_fit_chamfer"),
+                   stage_s=man.get("timings_s"), cache=man.get("cache"),
+                   fallbacks=man.get("fallbacks"), warnings=man.get("warnings"),
+                   preview=man["outputs"].get("preview"))
+    elif man and not man.get("ok", True):
+        row.update(ok=False, error=man["error"], message=man["message"], crashed=code == 3)
+    else:
+        row.update(ok=False, error="crash", message=err.strip().splitlines()[-1] if err.strip() else f"exit {code}",
+                   crashed=True)
+    return row
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="draft quality, fewer frames")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the nearest-point baseline runs")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "external.json"))
     a = ap.parse_args(argv)
     garments = sorted(glob.glob(str(EXT / "garments" / "*.obj")))
     bodies = sorted(glob.glob(str(EXT / "bodies" / "*.obj")))
     rows = []
-    with tempfile.TemporaryDirectory() as cache:
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as base_cache:
         for bp in bodies:
             ch = load_character(bp)
             tester = InsideTester.build(ch.vertices, ch.faces)
             for gp in garments:
-                g = load_garment(gp)
-                row = dict(garment=Path(gp).stem, character=Path(bp).stem,
-                           baseline_interpenetration_as_given=float(tester(g.vertices).mean()))
-                out_dir = ROOT / "out" / "external" / f"{row['garment']}__{row['character']}"
-                code, man, err, dt = run_pair(gp, bp, out_dir, cache, a.quick)
-                row.update(exit_code=code, seconds=dt)
-                if code == 0 and man and man.get("ok"):
-                    # independent check on the file a user gets, in the character's own frame
-                    dressed = load_garment(man["outputs"]["obj"])
-                    m = man["metrics"]
-                    row.update(ok=True, interpenetration=float(tester(dressed.vertices).mean()),
-                               interpenetration_sdk=m["interpenetration_ratio"],
-                               mean_abs_strain=m[f"{row['garment']}.mean_abs_strain"],
-                               character_fit_chamfer=m.get("character_fit_chamfer"),
-                               stage_s=man.get("timings_s"), cache=man.get("cache"),
-                               fallbacks=man.get("fallbacks"), warnings=man.get("warnings"),
-                               preview=man["outputs"].get("preview"))
-                elif man and not man.get("ok", True):
-                    row.update(ok=False, error=man["error"], message=man["message"], crashed=code == 3)
-                else:
-                    row.update(ok=False, error="crash", message=err.strip().splitlines()[-1] if err.strip() else
-                               f"exit {code}", crashed=True)
+                row = dict(garment=Path(gp).stem, character=Path(bp).stem)
+                name = f"{row['garment']}__{row['character']}"
+                row.update(dress_once(gp, bp, ROOT / "out" / "external" / name, cache, a.quick, tester, "auto"))
+                if not a.no_baseline:
+                    b = dress_once(gp, bp, ROOT / "out" / "external_baseline" / name, base_cache, a.quick, tester,
+                                   "nearest")
+                    row["baseline_nearest_point"] = {k: b.get(k) for k in ("ok", "interpenetration", "mean_abs_strain",
+                                                                           "seconds", "error", "message")}
                 rows.append(row)
                 print(json.dumps({k: row.get(k) for k in ("garment", "character", "ok", "seconds", "interpenetration",
                                                           "error")}), flush=True)
-    print(f"\n{'garment':26s} {'character':36s} {'ok':>3s} {'interpen.':>10s} {'as given':>9s} "
-          f"{'strain':>7s} {'fit CD':>9s} {'s':>6s}")
+    print(f"\n{'garment':26s} {'character':36s} {'ok':>3s} {'interpen.':>10s} {'strain':>7s} {'fit CD':>9s} "
+          f"{'s':>6s} | {'baseline: interpen.':>19s} {'strain':>7s}")
     for r in rows:
+        b = r.get("baseline_nearest_point") or {}
+        base = (f"{b['interpenetration']:19.4f} {b['mean_abs_strain']:7.3f}" if b.get("ok") else
+                f"{'failed' if b else '-':>19s}")
         if r["ok"]:
             print(f"{r['garment']:26s} {r['character']:36s} {'yes':>3s} {r['interpenetration']:10.4f} "
-                  f"{r['baseline_interpenetration_as_given']:9.4f} {r['mean_abs_strain']:7.3f} "
-                  f"{r['character_fit_chamfer'] or float('nan'):9.2e} {r['seconds']:6.1f}")
+                  f"{r['mean_abs_strain']:7.3f} {r['character_fit_chamfer'] or float('nan'):9.2e} "
+                  f"{r['seconds']:6.1f} | {base}")
         else:
             print(f"{r['garment']:26s} {r['character']:36s} {'no':>3s}  {r['error']}: {r['message'][:60]}")
     os.makedirs(os.path.dirname(a.out), exist_ok=True)

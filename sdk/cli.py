@@ -45,7 +45,8 @@ def _dress_options(args, **over):
     from .pipeline import DressOptions
 
     kw = dict(size=_size_arg(args), material=args.material, quiet=args.quiet or args.json,
-              frames=args.frames, static_frames=args.static_frames, quality=args.quality)
+              frames=args.frames, static_frames=args.static_frames, quality=args.quality,
+              correspondence=args.correspondence)
     if args.cache_dir is not None:
         kw["cache_dir"] = None if args.cache_dir == "" else args.cache_dir
     kw.update(over)
@@ -125,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--static-frames", type=int, default=10)
         q.add_argument("--quality", default="standard", choices=["draft", "standard", "high"])
         q.add_argument("--cache-dir", help="stage cache folder ('' disables the cache)")
+        q.add_argument("--correspondence", default="auto", choices=["auto", "nearest"],
+                       help="'nearest': nearest-point projection onto the proxy instead of the networks "
+                            "(the baseline, named as such in the result)")
         q.add_argument("--quiet", action="store_true")
         q.add_argument("--json", action="store_true", help="print the result manifest as JSON")
         q.set_defaults(func=fn)
