@@ -82,3 +82,33 @@ def test_warm_run_hits_every_stage(run):
     again = sdk.dress(DEMO_GARMENT, DEMO_CHARACTER, opts)
     assert all(v == "hit" for k, v in again.log.cache.items())
     np.testing.assert_allclose(again.vertices[0], res.vertices[0])
+
+
+def test_cli_dress_json_is_a_valid_result(run, tmp_path, capsys):
+    """`luiviton dress --json` on the module's warm cache: every stage a hit, a schema-valid
+    manifest on stdout, the files it names on disk."""
+    from sdk.cli import main
+
+    _, _, opts = run
+    code = main(["dress", DEMO_GARMENT, DEMO_CHARACTER, "-o", str(tmp_path), "--cache-dir", opts.cache_dir,
+                 "--frames", str(opts.frames), "--static-frames", str(opts.static_frames), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["ok"] is True
+    validate(out, "result.schema.json", "cli output")
+    assert all(out["cache"][s] == "hit" for s in ("garment_corr", "garment_fit", "body_corr", "character_fit", "cloth"))
+    for kind in ("obj", "glb", "preview", "manifest"):
+        assert (tmp_path / out["outputs"][kind].split("/")[-1]).exists()
+
+
+def test_cli_errors_are_typed_one_liners(tmp_path, capsys):
+    from sdk.cli import main
+
+    missing = str(tmp_path / "nope.obj")
+    assert main(["dress", missing, DEMO_CHARACTER, "-o", str(tmp_path), "--json"]) == 2
+    out = json.loads(capsys.readouterr().out)
+    assert out["ok"] is False and out["error"] == "InvalidMeshError" and "nope.obj" in out["message"]
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    assert main(["inspect", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("luiviton: error:") and "bad.obj" in err and len(err.strip().splitlines()) == 1
