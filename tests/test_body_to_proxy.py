@@ -12,10 +12,10 @@ from sdk.errors import InvalidMeshError, ModelFileError, NotHumanoidError, Rende
 from sdk.render import Renderer
 
 FIXTURE = os.path.join(os.path.dirname(__file__), "data", "body_corr_val.npz")
-# Measured with the shipped model (step-2500 checkpoint: MEE after the filter 0.020 / 0.041 /
-# 0.036, kept 0.40 / 0.34 / 0.24, swaps 0 after, 0 / 0 / 0.005 before), plus a margin; a
+# Measured with the shipped model (step-4500 checkpoint: MEE after the filter 0.013 / 0.032 /
+# 0.042, kept 0.50 / 0.38 / 0.29, swaps 0 after, 0 / 0 / 0.005 before), plus a margin; a
 # regression trips these. Tighten them when a better model ships (sdk/models/MODELS.md).
-MEE_AFTER_MAX = {"plain": 0.035, "proportions": 0.055, "robot_prim": 0.055}
+MEE_AFTER_MAX = {"plain": 0.025, "proportions": 0.045, "robot_prim": 0.055}
 SWAP_AFTER_MAX = {"plain": 0.01, "proportions": 0.02, "robot_prim": 0.03}
 KEPT_MIN = 0.2
 
