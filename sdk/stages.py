@@ -221,6 +221,17 @@ def waistband(vertices, faces, corr: GarmentCorrespondence, body) -> np.ndarray:
     return np.sort(bnd[y >= y.max() - WAIST_BAND])
 
 
+def outfit_waistbands(outfit: dict, garments: list, corr: GarmentCorrespondence | None, body) -> np.ndarray:
+    """Waistband vertex ids (outfit numbering) of every bottom in the outfit (see :func:`waistband`)."""
+    if corr is None:
+        return np.zeros(0, np.int64)
+    out = [np.zeros(0, np.int64)]
+    for g, a, b in zip(garments, outfit["offsets"][:-1], outfit["offsets"][1:]):
+        sub = GarmentCorrespondence(corr.face_id[a:b], corr.bary[a:b], corr.confidence[a:b], corr.method)
+        out.append(a + waistband(g.vertices, g.faces, sub, body))
+    return np.concatenate(out)
+
+
 def sewing_pose(body, params: dict) -> dict:
     """The fitted inside-garment pose with both upper arms raised to horizontal.
 
@@ -286,7 +297,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
                          **QUALITY[opts.quality])
     # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
     # on a slim character slides down the legs
-    waist = waistband(outfit["vertices"], F, gcorr, body) if gcorr is not None else np.zeros(0, np.int64)
+    waist = outfit_waistbands(outfit, garments, gcorr, body)
     pins = None
     if len(waist):
         pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
@@ -323,7 +334,7 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
-    waist = waistband(outfit["vertices"], F, gcorr, body) if gcorr is not None else np.zeros(0, np.int64)
+    waist = outfit_waistbands(outfit, garments, gcorr, body)
     res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,
