@@ -312,7 +312,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     return res
 
 
-RESIZE_FRAMES = 10  # static frames on the character to re-settle a resized garment
+RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)
 
 
 def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials: list, cfit: ProxyDFit,
