@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -144,7 +144,10 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                                             opts.correspondence))
     if gcorr.method != "network" and opts.correspondence == "auto":
         log.fallbacks.append(f"garment correspondence: {gcorr.method}")
-    fkey = hash_arrays(gkey, "fit_inside_v2")
+    from .solve.register import CharacterFitOptions, GarmentFitOptions
+
+    # the fits' default options are part of their keys: retuned defaults invalidate old results
+    fkey = hash_arrays(gkey, "fit_inside_v2", asdict(GarmentFitOptions()), asdict(GarmentFitOptions.box_mesh()))
     gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
                      lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
 
@@ -154,7 +157,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                                          opts.correspondence))
     if bcorr.method != "network" and opts.correspondence == "auto":
         log.fallbacks.append(f"body correspondence: {bcorr.method}")
-    cfkey = hash_arrays(ckey, "fit_character_v1")
+    cfkey = hash_arrays(ckey, "fit_character_v2", asdict(CharacterFitOptions()))
     cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
                      lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
 

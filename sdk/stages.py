@@ -17,10 +17,14 @@ BODY_MODEL = os.path.join(MODELS, "body_corr.onnx")
 
 
 def _file_id(path: str) -> str:
+    """Content id of a model file for cache keys (a retrained model of the same size must not
+    hit results of the old one); ~30 ms for the 10 MB body model."""
+    import hashlib
+
     if not os.path.exists(path):
         return f"{os.path.basename(path)}:missing"
-    st = os.stat(path)
-    return f"{os.path.basename(path)}:{st.st_size}"
+    with open(path, "rb") as f:
+        return f"{os.path.basename(path)}:{hashlib.sha256(f.read()).hexdigest()[:16]}"
 
 
 def garment_model_id(method: str = "auto") -> str:

@@ -36,3 +36,17 @@ def test_hash_is_content_based():
     assert hash_arrays(a, {"k": 1}) == hash_arrays(a.copy(), {"k": 1})
     assert hash_arrays(a, {"k": 1}) != hash_arrays(a, {"k": 2})
     assert hash_arrays(a) != hash_arrays(a.astype(np.float32))
+
+
+def test_model_id_follows_content_not_size(tmp_path):
+    """Stage cache keys carry the model's content id: a retrained model of the same size must
+    not reuse results of the old one."""
+    from sdk.stages import _file_id
+
+    a, b = tmp_path / "m.onnx", tmp_path / "n" / "m.onnx"
+    b.parent.mkdir()
+    a.write_bytes(b"\x00" * 64)
+    b.write_bytes(b"\x00" * 63 + b"\x01")
+    assert _file_id(str(a)) != _file_id(str(b))
+    assert _file_id(str(a)) == _file_id(str(a))
+    assert _file_id(str(tmp_path / "gone.onnx")).endswith(":missing")
