@@ -198,10 +198,14 @@ QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
 ARM_PARTS = (16, 17, 18, 19, 20, 21, 22, 23)
 
 
+def corr_parts(corr: GarmentCorrespondence, body) -> np.ndarray:
+    """(N,) SMPL part of each garment vertex's proxy point (its face's dominant corner)."""
+    return np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
+
+
 def arm_coverage(corr: GarmentCorrespondence, body) -> float:
     """Share of garment vertices whose proxy point lies on an arm (shoulder joint and below)."""
-    part = np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
-    return float(np.isin(part, ARM_PARTS).mean())
+    return float(np.isin(corr_parts(corr, body), ARM_PARTS).mean())
 
 
 UPPER_PARTS = (6, 9, 12, 13, 14, 15) + ARM_PARTS   # spine2 and above
@@ -215,8 +219,7 @@ def waistband(vertices, faces, corr: GarmentCorrespondence, body) -> np.ndarray:
     garments (shoulders hold tops and dresses up)."""
     from .solve.register.geom import boundary_vertices
 
-    part = np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
-    if np.isin(part, UPPER_PARTS).mean() >= 0.05:
+    if np.isin(corr_parts(corr, body), UPPER_PARTS).mean() >= 0.05:
         return np.zeros(0, dtype=np.int64)
     bnd = np.nonzero(boundary_vertices(np.asarray(faces), len(vertices)))[0]
     if len(bnd) == 0:

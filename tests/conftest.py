@@ -17,3 +17,17 @@ def external(*parts):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    """One EGL renderer per test module; skipped, naming the Debian packages, where EGL is missing."""
+    from sdk.errors import RendererUnavailableError
+    from sdk.render import Renderer
+
+    try:
+        r = Renderer()
+    except RendererUnavailableError as e:
+        pytest.skip(str(e))
+    yield r
+    r.release()

@@ -8,8 +8,7 @@ import pytest
 
 from sdk.body import load_default_body
 from sdk.correspond.body_to_proxy import (DEFAULT_MODEL_PATH, BodyCorrModel, BodyCorrespondence, body_to_proxy)
-from sdk.errors import InvalidMeshError, ModelFileError, NotHumanoidError, RendererUnavailableError
-from sdk.render import Renderer
+from sdk.errors import InvalidMeshError, ModelFileError, NotHumanoidError
 
 FIXTURE = os.path.join(os.path.dirname(__file__), "data", "body_corr_val.npz")
 # Measured with the shipped model (step-4500 checkpoint: MEE after the filter 0.013 / 0.032 /
@@ -18,16 +17,6 @@ FIXTURE = os.path.join(os.path.dirname(__file__), "data", "body_corr_val.npz")
 MEE_AFTER_MAX = {"plain": 0.025, "proportions": 0.045, "robot_prim": 0.055}
 SWAP_AFTER_MAX = {"plain": 0.01, "proportions": 0.02, "robot_prim": 0.03}
 KEPT_MIN = 0.2
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    try:
-        r = Renderer()
-    except RendererUnavailableError as e:
-        pytest.skip(str(e))
-    yield r
-    r.release()
 
 
 @pytest.fixture(scope="module")

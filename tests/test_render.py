@@ -14,16 +14,6 @@ from sdk.render import Renderer, fit_rig, project
 from sdk.render.unproject import diffuse_features, sample_vertices, unproject_features
 
 
-@pytest.fixture(scope="module")
-def renderer():
-    try:
-        r = Renderer()
-    except RendererUnavailableError as e:
-        pytest.skip(str(e))
-    yield r
-    r.release()
-
-
 def _scene():
     # sphere partly hidden behind a box: occlusion, depth edges and several components
     s = trimesh.creation.icosphere(2, radius=0.5)

@@ -10,8 +10,23 @@ import numpy as np
 from ...results import load_result, save_result
 
 
+class _FitResult:
+    """What both fits share: the final NLopt stop reason and npz save / load."""
+
+    @property
+    def stop_reason(self) -> str:
+        return self.stats.get("stop_reason", "")
+
+    def save(self, path):
+        return save_result(self, str(path))
+
+    @classmethod
+    def load(cls, path):
+        return load_result(cls, str(path))
+
+
 @dataclass
-class ProxyFit:
+class ProxyFit(_FitResult):
     """The proxy fitted inside a garment. theta_c (J,3) axis-angle rad, beta_c (B,), transl (3,) m
     (scale 1, no displacement). ``stats``: loss parts, per-stage NLopt stop reasons, evaluations,
     seconds, proxy vertices left outside the garment."""
@@ -21,10 +36,6 @@ class ProxyFit:
     stats: dict = field(default_factory=dict)
     input_hash: str = ""
     options_hash: str = ""
-
-    @property
-    def stop_reason(self) -> str:
-        return self.stats.get("stop_reason", "")
 
     # body-parameter names (sdk.body / sdk.solve.transition read these)
     pose = property(lambda self: self.theta_c)
@@ -39,16 +50,9 @@ class ProxyFit:
     def vertices(self, body) -> np.ndarray:
         return body.forward(self.theta_c, self.beta_c, self.transl).vertices
 
-    def save(self, path):
-        return save_result(self, str(path))
-
-    @classmethod
-    def load(cls, path) -> "ProxyFit":
-        return load_result(cls, str(path))
-
 
 @dataclass
-class ProxyDFit:
+class ProxyDFit(_FitResult):
     """Proxy+D fitted to a character. theta_b (J,3) rad, beta_b (B,), d (V,3) m rest-frame
     displacement, s (3,) per-axis scale about the origin after posing, transl (3,) m."""
     theta_b: np.ndarray
@@ -59,10 +63,6 @@ class ProxyDFit:
     stats: dict = field(default_factory=dict)
     input_hash: str = ""
     options_hash: str = ""
-
-    @property
-    def stop_reason(self) -> str:
-        return self.stats.get("stop_reason", "")
 
     pose = property(lambda self: self.theta_b)
     betas = property(lambda self: self.beta_b)
@@ -76,9 +76,3 @@ class ProxyDFit:
     def vertices(self, body) -> np.ndarray:
         return body.forward(self.theta_b, self.beta_b, self.transl, self.d, self.s).vertices
 
-    def save(self, path):
-        return save_result(self, str(path))
-
-    @classmethod
-    def load(cls, path) -> "ProxyDFit":
-        return load_result(cls, str(path))
