@@ -20,7 +20,8 @@ if ! have_gl; then
 fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
+# [ray]: the distributed batch engine, so the test suite runs the Ray tests too
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test,ray]"
 
 if [ "${1:-}" = "--train" ]; then
   [ -x .venv-train/bin/python ] || "$PY" -m venv .venv-train

@@ -87,7 +87,30 @@ def _demo(args) -> dict:
 def _batch(args) -> dict:
     from .batch import run_job
 
-    return run_job(args.job, quiet=args.quiet or args.json)
+    progress = None
+    if args.progress == "json":
+        progress = lambda ev: print(json.dumps(ev, separators=(",", ":")), flush=True)  # noqa: E731
+    elif not (args.quiet or args.json):
+        progress = _batch_line
+    s = run_job(args.job, engine=args.engine, address=args.address, workers=args.workers,
+                resume=args.resume, progress=progress)
+    if args.json:
+        return s
+    failed = {p["name"]: f"{p['error']}: {p['message']}" for p in s["pairs"] if p["status"] == "failed"}
+    return {"ok": s["ok"], **s["counts"], "wall_s": s["wall_s"], "pairs_per_minute": s["pairs_per_minute"],
+            "reuse_factor": s["reuse_factor"], "summary": os.path.join(s["output_dir"], "job.result.json"),
+            "contact_sheet": s.get("contact_sheet"), **({"failed_pairs": failed} if failed else {})}
+
+
+def _batch_line(ev: dict) -> None:
+    """Plain progress of a batch job: one line per pair and per job event."""
+    if ev["event"] == "pair":
+        extra = f" ({ev['error']})" if "error" in ev else (f" in {ev['seconds']:.1f} s" if "seconds" in ev else "")
+        print(f"[luiviton] pair {ev['pair']:<30s} {ev['status']}{extra}", file=sys.stderr, flush=True)
+    elif ev["event"] == "job":
+        print(f"[luiviton] job {ev['status']}: " + ", ".join(f"{k}={v}" for k, v in ev.items()
+                                                          if k not in ("v", "event", "t", "status")),
+              file=sys.stderr, flush=True)
 
 
 class _SplitLast(argparse.Action):
@@ -139,6 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_demo)
     q = sub.add_parser("batch", help="run a job file (schemas/job.schema.json)")
     q.add_argument("job")
+    q.add_argument("--engine", default="local", choices=["local", "ray"],
+                   help="local: this process (or --workers processes); ray: Ray tasks (pip install 'luiviton[ray]')")
+    q.add_argument("--address", help="Ray cluster to join (e.g. ray://head:10001 or auto); default: a local instance")
+    q.add_argument("--workers", type=int, help="processes (local) or CPUs of the local Ray instance")
+    q.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="skip pairs whose outputs are complete and valid (default); --no-resume redoes every pair")
+    q.add_argument("--progress", default="plain", choices=["plain", "json", "none"],
+                   help="json: one JSON event per line on stdout (per stage and per pair)")
     q.add_argument("--quiet", action="store_true")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=_batch)
@@ -169,7 +200,7 @@ def main(argv=None) -> int:
     else:
         for k, v in out.items():
             print(f"{k:>18}: {v}")
-    return 0
+    return 0 if out.get("ok", True) else 1   # batch: some pair failed (each one is in the summary)
 
 
 if __name__ == "__main__":

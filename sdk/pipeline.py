@@ -116,6 +116,124 @@ def combine_garments(garments: list) -> dict:
             "layer": np.concatenate(layer), "piece_names": names, "offsets": offs}
 
 
+@dataclass
+class GarmentStages:
+    """The outfit side of the graph, shared by every character: the combined outfit mesh
+    (:func:`combine_garments`), its proxy correspondence and the proxy fitted inside it, with
+    their cache keys (``corr_key``, ``fit_key``)."""
+
+    outfit: dict
+    corr: object
+    fit: object
+    corr_key: str
+    fit_key: str
+
+
+@dataclass
+class CharacterStages:
+    """The character side of the graph, shared by every outfit: body correspondence, proxy+D
+    fit and their cache keys; ``sdf_key`` keys the character's cloth collider grid."""
+
+    corr: object
+    fit: object
+    corr_key: str
+    fit_key: str
+    sdf_key: str
+
+
+def garment_stages(garments: list, opts: DressOptions, cache: StageCache, body) -> GarmentStages:
+    """garment_corr and garment_fit of an outfit (run or loaded through ``cache``)."""
+    from . import stages
+    from .solve.register import GarmentFitOptions
+
+    outfit = combine_garments(garments)
+    gkey = hash_arrays(outfit["vertices"], outfit["faces"], stages.garment_model_id(opts.correspondence))
+    gcorr = cache.run("garment_corr", gkey, stages.GarmentCorrespondence,
+                      lambda: stages.garment_correspondence(outfit["vertices"], outfit["faces"], body,
+                                                            opts.correspondence))
+    if gcorr.method != "network" and opts.correspondence == "auto":
+        cache.log.fallbacks.append(f"garment correspondence: {gcorr.method}")
+    # the fits' default options are part of their keys: retuned defaults invalidate old results
+    fkey = hash_arrays(gkey, "fit_inside_v2", asdict(GarmentFitOptions()), asdict(GarmentFitOptions.box_mesh()))
+    gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
+                     lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
+    return GarmentStages(outfit=outfit, corr=gcorr, fit=gfit, corr_key=gkey, fit_key=fkey)
+
+
+def character_stages(character: Character, opts: DressOptions, cache: StageCache, body) -> CharacterStages:
+    """body_corr and character_fit of a character (run or loaded through ``cache``)."""
+    from . import stages
+    from .solve.register import CharacterFitOptions
+
+    ckey = hash_arrays(character.vertices, character.faces, stages.body_model_id(opts.correspondence))
+    bcorr = cache.run("body_corr", ckey, stages.BodyCorrespondence,
+                      lambda: stages.body_correspondence(character.vertices, character.faces, body,
+                                                         opts.correspondence))
+    if bcorr.method != "network" and opts.correspondence == "auto":
+        cache.log.fallbacks.append(f"body correspondence: {bcorr.method}")
+    cfkey = hash_arrays(ckey, "fit_character_v2", asdict(CharacterFitOptions()))
+    cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
+                     lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
+    return CharacterStages(corr=bcorr, fit=cfit, corr_key=ckey, fit_key=cfkey,
+                           sdf_key=hash_arrays(ckey, "character_sdf_v1"))
+
+
+def character_sdf(character: Character, cs: CharacterStages, cache: StageCache):
+    """The character's cloth collider grid (:class:`sdk.stages.CharacterSDF`), a cached stage."""
+    from . import stages
+
+    return cache.run("character_sdf", cs.sdf_key, stages.CharacterSDF, lambda: stages.CharacterSDF.build(character))
+
+
+def pair_stages(garments: list, character: Character, gs: GarmentStages, cs: CharacterStages,
+                opts: DressOptions, cache: StageCache, body, colliders=None, resize_from=None,
+                t_start: float | None = None) -> DressResult:
+    """The per-pair part of the graph: cloth (drape, or resize re-settle) and the metrics.
+
+    colliders: the character's :class:`sdk.stages.CharacterColliders` (made here, through the
+    cache, when None); resize_from as in :func:`run_stages`; t_start: perf_counter time the
+    log's ``total`` counts from (default: now).
+    """
+    from . import stages
+
+    t0 = time.perf_counter() if t_start is None else t_start
+    log, prog = cache.log, cache.progress
+    outfit, gfit, cfit = gs.outfit, gs.fit, cs.fit
+    if colliders is None:
+        colliders = cache.memory.setdefault(("colliders", cs.sdf_key), stages.CharacterColliders(
+            character, lambda: character_sdf(character, cs, cache)))
+    materials = [g.material if opts.material is None else opts.material for g in garments]
+    clkey = hash_arrays(gs.fit_key, cs.fit_key, gs.corr_key, outfit["piece"], outfit["layer"],
+                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
+                         "static": opts.static_frames, "char_frames": opts.character_frames,
+                         "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
+    if resize_from is None:
+        cloth = cache.run("cloth", clkey, stages.ClothResult,
+                          lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
+                                               gs.corr, colliders))
+    else:
+        prev_key, prev = resize_from
+        clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
+        cloth = cache.run("cloth", clkey, stages.ClothResult,
+                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
+                                                        colliders, gs.corr))
+    if "seam_repair" in cloth.info:
+        r = cloth.info["seam_repair"]
+        log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
+                            f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition"
+                            + (" (arms raised: the garment covers no arm)" if r.get("arms_raised") else ""))
+    log.timings_s["total"] = time.perf_counter() - t0
+    V = cloth.vertices
+    verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
+    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
+    metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
+    metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
+    return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
+                       state={"garment_corr": gs.corr, "garment_fit": gfit, "body_corr": cs.corr,
+                              "character_fit": cfit, "cloth": cloth, "cloth_key": clkey, "body": body,
+                              "memory": cache.memory, "options": opts})
+
+
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
                memory: dict | None = None, resize_from=None) -> DressResult:
     """Run (or load from the cache) every stage; see the module docstring.
@@ -125,77 +243,17 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     resize_from: (cloth key, ClothResult) of an earlier drape of the same pair: the cloth stage
     then re-settles that drape at the new size instead of re-running the transition.
     """
-    from . import stages
-
     opts = options.validate()
     log = StageLog()
-    prog = Progress(opts.quiet)
-    cache = StageCache(opts.cache_dir, log, prog, memory)
+    cache = StageCache(opts.cache_dir, log, Progress(opts.quiet), memory)
     if body is None:
         from .body import load_default_body
 
         body = load_default_body()
     t_all = time.perf_counter()
-    outfit = combine_garments(garments)
-
-    gkey = hash_arrays(outfit["vertices"], outfit["faces"], stages.garment_model_id(opts.correspondence))
-    gcorr = cache.run("garment_corr", gkey, stages.GarmentCorrespondence,
-                      lambda: stages.garment_correspondence(outfit["vertices"], outfit["faces"], body,
-                                                            opts.correspondence))
-    if gcorr.method != "network" and opts.correspondence == "auto":
-        log.fallbacks.append(f"garment correspondence: {gcorr.method}")
-    from .solve.register import CharacterFitOptions, GarmentFitOptions
-
-    # the fits' default options are part of their keys: retuned defaults invalidate old results
-    fkey = hash_arrays(gkey, "fit_inside_v2", asdict(GarmentFitOptions()), asdict(GarmentFitOptions.box_mesh()))
-    gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
-                     lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
-
-    ckey = hash_arrays(character.vertices, character.faces, stages.body_model_id(opts.correspondence))
-    bcorr = cache.run("body_corr", ckey, stages.BodyCorrespondence,
-                      lambda: stages.body_correspondence(character.vertices, character.faces, body,
-                                                         opts.correspondence))
-    if bcorr.method != "network" and opts.correspondence == "auto":
-        log.fallbacks.append(f"body correspondence: {bcorr.method}")
-    cfkey = hash_arrays(ckey, "fit_character_v2", asdict(CharacterFitOptions()))
-    cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
-                     lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
-
-    # per-character collider structures, shared by the drape, a later resize and the metrics
-    sdf_key = hash_arrays(ckey, "character_sdf_v1")
-    colliders = cache.memory.setdefault(("colliders", sdf_key), stages.CharacterColliders(
-        character, lambda: cache.run("character_sdf", sdf_key, stages.CharacterSDF,
-                                     lambda: stages.CharacterSDF.build(character))))
-    materials = [g.material if opts.material is None else opts.material for g in garments]
-    clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
-                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
-                         "static": opts.static_frames, "char_frames": opts.character_frames,
-                         "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
-    if resize_from is None:
-        cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
-                                               gcorr, colliders))
-    else:
-        prev_key, prev = resize_from
-        clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
-        cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
-                                                        colliders, gcorr))
-    if "seam_repair" in cloth.info:
-        r = cloth.info["seam_repair"]
-        log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
-                            f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition"
-                            + (" (arms raised: the garment covers no arm)" if r.get("arms_raised") else ""))
-    log.timings_s["total"] = time.perf_counter() - t_all
-    V = cloth.vertices
-    verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
-    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
-    metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
-    metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
-    return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
-                       state={"garment_corr": gcorr, "garment_fit": gfit, "body_corr": bcorr,
-                              "character_fit": cfit, "cloth": cloth, "cloth_key": clkey, "body": body,
-                              "memory": cache.memory, "options": opts})
+    gs = garment_stages(garments, opts, cache, body)
+    cs = character_stages(character, opts, cache, body)
+    return pair_stages(garments, character, gs, cs, opts, cache, body, resize_from=resize_from, t_start=t_all)
 
 
 def _as_garments(garments) -> list:

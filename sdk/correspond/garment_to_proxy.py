@@ -110,6 +110,8 @@ class GarmentCorrModel:
             raise ModelFileError(f"{path}: garment correspondence model not found "
                                  "(export it with export/export_garment_corr.py)")
         so = ort.SessionOptions()
+        # batch workers run one thread per task (sdk.batch.THREAD_ENV)
+        threads = threads or int(os.environ.get("LUIVITON_ORT_THREADS", "0") or 0)
         if threads:
             so.intra_op_num_threads = int(threads)
         try:
