@@ -588,7 +588,9 @@ def contact_sheet(summary: dict, path: str, n_outfits: int, n_characters: int) -
         prev = p.get("outputs", {}).get("preview")
         if p["status"] != "failed" and prev and os.path.exists(prev):
             with Image.open(prev) as im:
-                im = im.convert("RGB")
+                # the preview's lower row is the dressed character (sdk.outputs.render_preview): its first view
+                w, h = im.size
+                im = im.convert("RGB").crop((0, h // 2, min(w, h // 2), h))
                 im.thumbnail((TILE, TILE))
                 sheet.paste(im, (x + (TILE - im.width) // 2, y + head + (TILE - im.height) // 2))
         else:
