@@ -14,6 +14,7 @@ finished job does no work. The summary follows schemas/job_result.schema.json.
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -233,6 +234,9 @@ class EventLog:
 
     frames = bar
 
+    def frame_callback(self, name: str = "cloth"):
+        return lambda frame, n_frames: self.frames(name, frame, n_frames)
+
 
 _BODY = []
 
@@ -280,6 +284,8 @@ def _pair(spec: dict, ctx: Context, cache, ov: OutfitValue, cv: CharacterValue):
     from .pipeline import pair_stages
     from .stages import CharacterColliders
 
+    # arrays from Ray's object store are read-only views; the solver and the writers expect their own
+    ov, cv = copy.deepcopy(ov), copy.deepcopy(cv)
     colliders = CharacterColliders(cv.character, (lambda: cv.sdf) if cv.sdf is not None else None)
     res = pair_stages(ov.garments, cv.character, ov.stages, cv.stages, ctx.options, cache, _body(),
                       colliders=colliders)
@@ -344,7 +350,11 @@ def execute(node: Node, ctx: Context, *parents):
         except LuivitonError as e:
             value = Failed(type(e).__name__, str(e), node.id)
         except Exception as e:  # an SDK bug fails this node's pairs, not the job
-            value = Failed("InternalError", f"{type(e).__name__}: {e}", node.id)
+            import traceback
+
+            where = traceback.extract_tb(e.__traceback__)[-1]
+            value = Failed("InternalError", f"{type(e).__name__}: {e} (at {os.path.basename(where.filename)}:"
+                           f"{where.lineno}; please report it)", node.id)
     meta = {"node": node.id, "kind": node.kind, "seconds": time.perf_counter() - t0, "pid": os.getpid(),
             "log": _log_dict(log), "events": events.events,
             "error": asdict(value) if isinstance(value, Failed) else None}
@@ -416,7 +426,7 @@ def crashed_meta(node: Node, failed: Failed) -> dict:
 # ----------------------------------------------------------------------------- the job run
 
 def run_job(job, engine: str = "local", address: str | None = None, workers: int | None = None,
-            resume: bool = True, progress=None, max_retries: int = MAX_RETRIES, quiet: bool = True) -> dict:
+            resume: bool = True, progress=None, max_retries: int = MAX_RETRIES) -> dict:
     """Run every (outfit, character) pair of ``job`` (a job file path or a job dict, whose
     relative paths are then relative to the working directory); a failing pair is reported,
     never fatal. Returns the job summary (schemas/job_result.schema.json), also written to
@@ -429,6 +439,8 @@ def run_job(job, engine: str = "local", address: str | None = None, workers: int
     """
     if engine not in ENGINES:
         raise OptionsError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if address is not None and engine != "ray":
+        raise OptionsError("address: joining a cluster needs engine='ray' (--engine ray)")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise OptionsError(f"workers: must be a positive integer, got {workers!r}")
     job = load_job(job) if isinstance(job, (str, os.PathLike)) else _resolve_job(job, os.getcwd(), "job")

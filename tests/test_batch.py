@@ -56,6 +56,10 @@ def copy_cache(cold, dst, keep_cloth=False) -> str:
     return str(dst)
 
 
+def failures(summary) -> list:
+    return [(n["id"], n.get("error"), n.get("message")) for n in summary["nodes"] if n["status"] == "failed"]
+
+
 def pair(summary, name):
     return next(p for p in summary["pairs"] if p["name"] == name)
 
@@ -63,7 +67,7 @@ def pair(summary, name):
 def test_ray_job_runs_each_garment_and_character_stage_once(cold):
     s = cold["summary"]
     validate(s, "job_result.schema.json")
-    assert s["ok"] and s["counts"] == {"pairs": 4, "done": 4, "skipped": 0, "failed": 0}
+    assert s["ok"] and s["counts"] == {"pairs": 4, "done": 4, "skipped": 0, "failed": 0}, failures(s)
     assert s["stage_runs"] == {"garment_corr": 2, "garment_fit": 2, "body_corr": 2, "character_fit": 2,
                                "character_sdf": 2, "cloth": 4}
     for n in s["nodes"]:
