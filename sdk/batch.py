@@ -194,48 +194,27 @@ class Failed:
 
 
 @dataclass
-class OutfitValue:
-    garments: list
-    stages: object   # sdk.pipeline.GarmentStages
+class SideValue:
+    """An outfit's garments or a character, with its stage results as the memory a pair's
+    :func:`sdk.pipeline.run_stages` reuses ((stage, key) -> result) and its node's stage log."""
+
+    assets: object
+    memory: dict
     log: dict
 
 
-@dataclass
-class CharacterValue:
-    character: object
-    stages: object   # sdk.pipeline.CharacterStages
-    sdf: object      # sdk.stages.CharacterSDF or None (no frame collides with the character)
-    log: dict
+class _Silent:
+    """Progress sink of the workers (their stages are reported from the stage logs)."""
 
+    quiet = True
 
-class EventLog:
-    """A progress sink that keeps the pipeline's stage / frame events as JSON-able dicts."""
+    def stage(self, *a, **k):
+        pass
 
-    def __init__(self):
-        self.t0 = time.perf_counter()
-        self.events: list = []
-        self.quiet = True
+    bar = frames = emit = stage
 
-    def _emit(self, event: str, **fields) -> None:
-        self.events.append({"v": 1, "event": event, "t": round(time.perf_counter() - self.t0, 3), **fields})
-
-    def stage(self, name: str, status: str, seconds: float | None = None) -> None:
-        fields = {"stage": name, "status": status.split(" ")[0]}
-        if seconds is None and status.startswith("done in "):   # "done in 1.2 s"
-            seconds = float(status.split()[2])
-        if seconds is not None:
-            fields["seconds"] = round(float(seconds), 3)
-        self._emit("stage", **fields)
-
-    def bar(self, name: str, done: int, total: int) -> None:
-        if total > 0 and (done == total or done % max(total // 10, 1) == 0):
-            self._emit("frames", stage=name, frame=int(done), n_frames=int(total),
-                       fraction=round(done / total, 4))
-
-    frames = bar
-
-    def frame_callback(self, name: str = "cloth"):
-        return lambda frame, n_frames: self.frames(name, frame, n_frames)
+    def frame_callback(self, *a, **k):
+        return self.stage
 
 
 _BODY = []
@@ -255,9 +234,44 @@ def _log_dict(log) -> dict:
             "fallbacks": list(log.fallbacks), "warnings": list(log.warnings)}
 
 
-def _outfit(spec: dict, ctx: Context, cache):
+def side_stages(scope: str, assets, opts) -> tuple[dict, dict]:
+    """Run (or load) the stages of one side of the graph: scope "garment" on an outfit's
+    garments, "character" on a character (with its collider grid when frames collide with it).
+    Returns (memory {(stage, key): result}, stage log)."""
+    from .cache import StageCache, StageLog
+
+    log = StageLog()
+    cache = StageCache(opts.cache_dir, log, _Silent())
+    body = _body()
+    try:
+        from . import graph
+    except ImportError:   # before the declared graph: the pipeline's own split
+        graph = None
+    if graph is None:
+        from . import pipeline as pl
+
+        if scope == "garment":
+            gs = pl.garment_stages(assets, opts, cache, body)
+            mem = {("garment_corr", gs.corr_key): gs.corr, ("garment_fit", gs.fit_key): gs.fit}
+        else:
+            cs = pl.character_stages(assets, opts, cache, body)
+            mem = {("body_corr", cs.corr_key): cs.corr, ("character_fit", cs.fit_key): cs.fit}
+            if opts.character_frames > 0:
+                mem[("character_sdf", cs.sdf_key)] = pl.character_sdf(assets, cs, cache)
+        return mem, _log_dict(log)
+    from .stages import Outfit
+
+    inp = (graph.Inputs.make(Outfit.combine(assets), None, body, opts) if scope == "garment"
+           else graph.Inputs.make(None, assets, body, opts))
+    r = graph.Runner(inp, cache, [s for s in graph.GRAPH if s.scope == scope])
+    res = r.run()
+    if scope == "character" and opts.character_frames > 0:
+        res["character_sdf"] = r.get("character_sdf")
+    return {(n, r.keys[n]): v for n, v in res.items()}, _log_dict(log)
+
+
+def _outfit(spec: dict, ctx: Context):
     from .io import load_garment
-    from .pipeline import garment_stages
 
     gs = []
     for gi, gd in enumerate(spec["outfit"]["garments"]):
@@ -265,40 +279,39 @@ def _outfit(spec: dict, ctx: Context, cache):
                          layer=gd.get("layer", gi), material=gd.get("material", "cotton"))
         g.materials = dict(gd.get("materials", {}))
         gs.append(g)
-    return OutfitValue(gs, garment_stages(gs, ctx.options, cache, _body()), {})
+    mem, log = side_stages("garment", gs, ctx.options)
+    return SideValue(gs, mem, log), log
 
 
-def _character(spec: dict, ctx: Context, cache):
+def _character(spec: dict, ctx: Context):
     from .io import load_character
-    from .pipeline import character_sdf, character_stages
 
     c = spec["character"]
     ch = load_character(c["path"], units=c.get("units", "auto"), up=c.get("up", "auto"))
-    cs = character_stages(ch, ctx.options, cache, _body())
-    sdf = character_sdf(ch, cs, cache) if ctx.options.character_frames > 0 else None
-    return CharacterValue(ch, cs, sdf, {})
+    mem, log = side_stages("character", ch, ctx.options)
+    return SideValue(ch, mem, log), log
 
 
-def _pair(spec: dict, ctx: Context, cache, ov: OutfitValue, cv: CharacterValue):
+def _pair(spec: dict, ctx: Context, ov: SideValue, cv: SideValue):
+    """Cloth, metrics and outputs of one pair; its parents' stages come from their memory."""
     from .outputs import write_outputs
-    from .pipeline import pair_stages
-    from .stages import CharacterColliders
+    from .pipeline import run_stages
 
     # arrays from Ray's object store are read-only views; the solver and the writers expect their own
     ov, cv = copy.deepcopy(ov), copy.deepcopy(cv)
-    colliders = CharacterColliders(cv.character, (lambda: cv.sdf) if cv.sdf is not None else None)
-    res = pair_stages(ov.garments, cv.character, ov.stages, cv.stages, ctx.options, cache, _body(),
-                      colliders=colliders)
-    res.log = merged_log(ov.log, cv.log, _log_dict(cache.log))   # the manifest shows every stage it used
+    res = run_stages(list(ov.assets), cv.assets, ctx.options, body=_body(), memory={**ov.memory, **cv.memory})
+    own = _log_dict(res.log)   # the parents' stages appear here as memory hits
+    res.log = merged_log(own, ov.log, cv.log)   # the manifest shows what each stage really did
     out_dir = spec["output_dir"]
     outputs = write_outputs(res, out_dir, formats=ctx.formats, rigged=ctx.rigged, preview=ctx.preview)
     write_pair_record(out_dir, spec["key"], outputs)
     with open(outputs["manifest"], encoding="utf-8") as f:
-        return json.load(f)
+        return json.load(f), own
 
 
 def merged_log(*logs: dict):
-    """One StageLog of a pair from its nodes' logs (``total``: the sum of the stage times)."""
+    """One StageLog from several nodes' logs, later ones winning (``total``: the sum of the
+    stage times)."""
     from .cache import StageLog
 
     out = StageLog()
@@ -306,8 +319,8 @@ def merged_log(*logs: dict):
         out.timings_s.update({k: v for k, v in lg["timings_s"].items() if k != "total"})
         out.cache.update(lg["cache"])
         out.keys.update(lg["keys"])
-        out.fallbacks.extend(lg["fallbacks"])
-        out.warnings.extend(lg["warnings"])
+        out.fallbacks += [f for f in lg["fallbacks"] if f not in out.fallbacks]
+        out.warnings += [w for w in lg["warnings"] if w not in out.warnings]
     out.timings_s["total"] = sum(out.timings_s.values())
     return out
 
@@ -324,6 +337,20 @@ def write_pair_record(out_dir: str, key: str, outputs: dict) -> None:
 NODE_FUNCTIONS = {"outfit": _outfit, "character": _character, "pair": _pair}
 
 
+def stage_events(kind: str, log: dict) -> list:
+    """The node's stage events (``--progress json`` form) from its log; a pair reports only its
+    own stages (its parents' appear in its log as memory hits)."""
+    out = []
+    for name, c in log["cache"].items():
+        if kind == "pair" and name not in STAGES["pair"] and c == "hit":
+            continue
+        ev = {"v": 1, "event": "stage", "stage": name, "status": "done" if c in ("miss", "computed") else "cached"}
+        if name in log["timings_s"]:
+            ev["seconds"] = round(log["timings_s"][name], 3)
+        out.append(ev)
+    return out
+
+
 def _record_attempt(ctx: Context, node: Node) -> None:
     """Append this attempt (pid) to the node's attempt log: retries = lines - 1, on any engine."""
     d = os.path.join(ctx.state_dir, "attempts")
@@ -335,18 +362,13 @@ def _record_attempt(ctx: Context, node: Node) -> None:
 def execute(node: Node, ctx: Context, *parents):
     """Run one node; returns (value, meta). Never raises for bad input or SDK bugs: the value is
     then a :class:`Failed`. ``meta``: the node's stage log, events, seconds, pid (small)."""
-    from .cache import StageCache, StageLog
-
     _record_attempt(ctx, node)
     t0 = time.perf_counter()
-    log, events = StageLog(), EventLog()
+    log = {"timings_s": {}, "cache": {}, "keys": {}, "fallbacks": [], "warnings": []}
     value = next((p for p in parents if isinstance(p, Failed)), None)
     if value is None:
         try:
-            value = NODE_FUNCTIONS[node.kind](node.spec, ctx, StageCache(ctx.options.cache_dir, log, events),
-                                              *parents)
-            if isinstance(value, (OutfitValue, CharacterValue)):
-                value.log = _log_dict(log)
+            value, log = NODE_FUNCTIONS[node.kind](node.spec, ctx, *parents)
         except LuivitonError as e:
             value = Failed(type(e).__name__, str(e), node.id)
         except Exception as e:  # an SDK bug fails this node's pairs, not the job
@@ -356,7 +378,7 @@ def execute(node: Node, ctx: Context, *parents):
             value = Failed("InternalError", f"{type(e).__name__}: {e} (at {os.path.basename(where.filename)}:"
                            f"{where.lineno}; please report it)", node.id)
     meta = {"node": node.id, "kind": node.kind, "seconds": time.perf_counter() - t0, "pid": os.getpid(),
-            "log": _log_dict(log), "events": events.events,
+            "log": log, "events": stage_events(node.kind, log),
             "error": asdict(value) if isinstance(value, Failed) else None}
     if node.kind == "pair" and not isinstance(value, Failed):
         meta["manifest"] = value
@@ -532,14 +554,14 @@ def job_summary(job: dict, plan: Plan, metas: dict, attempts: dict, engine: str,
     runs = {s: 0 for k in STAGES.values() for s in k}
     for n in nodes:
         for s in n["stages_run"]:
-            runs[s] += 1
+            runs[s] = runs.get(s, 0) + 1
     # pair by pair (no sharing), every pair would have run its parents' stages itself
     alone = {s: 0 for s in runs}
     for n in plan.nodes:
         if n.kind == "pair":
             for nid in (*n.deps, n.id):
                 for s in by_id[nid]["stages_run"]:
-                    alone[s] += 1
+                    alone[s] = alone.get(s, 0) + 1
     ran, would = sum(runs.values()), sum(alone.values())
     counts = {s: sum(1 for p in pairs if p["status"] == s) for s in ("done", "skipped", "failed")}
     return {"ok": counts["failed"] == 0, "sdk_version": __version__, "engine": engine,
