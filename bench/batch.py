@@ -50,11 +50,9 @@ def make_job(folder: str, options: dict) -> dict:
 def run_engine(job: dict, folder: str, name: str, engine: str, workers: int | None) -> dict:
     job = dict(job, output_dir=f"{folder}/{name}/out", cache_dir=f"{folder}/{name}/cache")
     if engine == "ray":
-        import ray
+        from sdk.batch_ray import init_ray
 
-        from sdk.batch_ray import ray_init_kwargs
-
-        ray.init(**ray_init_kwargs(workers=workers))
+        ray = init_ray(workers=workers)
     t = time.perf_counter()
     try:
         s = run_job(job, engine=engine, workers=None if engine == "ray" else workers)

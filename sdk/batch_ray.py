@@ -30,6 +30,19 @@ def ray_init_kwargs(address: str | None = None, workers: int | None = None) -> d
     return kw
 
 
+def init_ray(address: str | None = None, workers: int | None = None):
+    """Start a local Ray instance (or join ``address``) as the batch engine does; returns ``ray``."""
+    ray = _ray()
+    if address is None:
+        # Ray renices its workers (+15) by default: a local job's tasks run at the driver's priority
+        os.environ.setdefault("RAY_worker_niceness", "0")
+    try:
+        ray.init(**ray_init_kwargs(address, workers))
+    except ConnectionError as e:
+        raise OptionsError(f"address {address}: no Ray cluster reachable ({e})") from None
+    return ray
+
+
 def _ray():
     try:
         import ray
@@ -49,10 +62,7 @@ def run_ray(nodes: list, ctx, address: str | None = None, workers: int | None = 
     on_meta = on_meta or (lambda m: None)
     own = not ray.is_initialized()
     if own:
-        try:
-            ray.init(**ray_init_kwargs(address, workers))
-        except ConnectionError as e:
-            raise OptionsError(f"--address {address}: no Ray cluster reachable ({e})") from None
+        init_ray(address, workers)
     try:
         task = ray.remote(execute).options(num_cpus=1, num_returns=2, max_retries=max_retries,
                                            retry_exceptions=False)

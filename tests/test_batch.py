@@ -33,10 +33,10 @@ def assets(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ray_session():
-    ray = pytest.importorskip("ray")
-    from sdk.batch_ray import ray_init_kwargs
+    pytest.importorskip("ray")
+    from sdk.batch_ray import init_ray
 
-    ray.init(**ray_init_kwargs(workers=2))
+    ray = init_ray(workers=2)
     yield ray
     ray.shutdown()
 
@@ -150,13 +150,15 @@ def test_killed_worker_is_retried_and_every_pair_finishes(cold, assets, ray_sess
                                obj_vertices(pair(cold["summary"], victim["name"])["outputs"]["obj"]), atol=1e-6)
 
 
-def test_malformed_garment_fails_only_its_pairs(cold, assets, tmp_path):
+@pytest.mark.parametrize("engine,workers", [("ray", None), ("local", 2)])
+def test_malformed_garment_fails_only_its_pairs(cold, assets, tmp_path, engine, workers):
     bad = tmp_path / "broken.obj"
     bad.write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\n")
     job = write_job(str(tmp_path / "job.json"), [assets["garments"][0], str(bad)], assets["characters"],
                     str(tmp_path / "out"), copy_cache(cold, tmp_path / "cache", keep_cloth=True))
-    s = run_job(job, engine="ray")
-    assert not s["ok"] and s["counts"] == {"pairs": 4, "done": 2, "skipped": 0, "failed": 2}
+    s = run_job(job, engine=engine, workers=workers)
+    assert not s["ok"] and s["counts"] == {"pairs": 4, "done": 2, "skipped": 0, "failed": 2}, failures(s)
+    assert sum(s["stage_runs"].values()) == 0   # the good pairs came from the shared cache
     for p in s["pairs"]:
         if p["outfit"] == "broken":
             assert p["status"] == "failed" and p["failed_node"] == "outfit:1"
@@ -189,3 +191,12 @@ def test_rerun_of_a_finished_job_does_no_work(cold, capsys):
     assert s["counts"] == {"pairs": 4, "done": 1, "skipped": 3, "failed": 0}
     assert sum(s["stage_runs"].values()) == 0
     assert not open(victim).read().endswith("# edited\n")
+
+
+def test_engine_options_are_typed_errors(tmp_path):
+    from sdk.errors import OptionsError
+
+    job = str(tmp_path / "job.json")
+    for kw, field in (({"engine": "spark"}, "engine"), ({"address": "auto"}, "address"), ({"workers": 0}, "workers")):
+        with pytest.raises(OptionsError, match=field):
+            run_job(job, **kw)
