@@ -6,6 +6,7 @@ import os
 
 from . import __version__
 from .errors import LuivitonError, OptionsError
+from .io.paths import safe_label
 from .schemas import validate
 
 
@@ -17,6 +18,10 @@ def load_job(path: str) -> dict:
         raise OptionsError(f"{path}: job file not found") from None
     except json.JSONDecodeError as e:
         raise OptionsError(f"{path}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise OptionsError(f"{path}: a job file must be UTF-8 (invalid byte at offset {e.start})") from None
+    except (OSError, RecursionError, ValueError) as e:
+        raise OptionsError(f"{path}: job file unreadable ({type(e).__name__})") from None
     validate(job, "job.schema.json", f"job {path}")
     base = os.path.dirname(os.path.abspath(path))
     # relative paths in a job file are relative to the job file
@@ -43,9 +48,10 @@ def run_job(path: str, quiet: bool = False) -> dict:
     opts = DressOptions(quiet=quiet, **kw)
     results = []
     for oi, outfit in enumerate(job["outfits"]):
-        oname = outfit.get("name", f"outfit{oi}")
+        # labels become one safe path component: a name cannot write outside output_dir
+        oname = safe_label(outfit.get("name", ""), f"outfit{oi}")
         for ci, cdesc in enumerate(job["characters"]):
-            cname = cdesc.get("name", os.path.splitext(os.path.basename(cdesc["path"]))[0])
+            cname = safe_label(cdesc.get("name", os.path.splitext(os.path.basename(cdesc["path"]))[0]), f"character{ci}")
             out_dir = os.path.join(job["output_dir"], f"{oname}__{cname}")
             try:
                 ch = load_character(cdesc["path"], units=cdesc.get("units", "auto"), up=cdesc.get("up", "auto"))

@@ -90,6 +90,15 @@ def _batch(args) -> dict:
     return run_job(args.job, quiet=args.quiet or args.json)
 
 
+def _cache(args) -> dict:
+    from .cache import cache_usage, clear_cache, default_cache_dir
+
+    d = args.cache_dir or default_cache_dir()
+    if args.clear:
+        return {"cache_dir": d, "removed_files": clear_cache(d)}
+    return cache_usage(d)
+
+
 class _SplitLast(argparse.Action):
     """GARMENT... CHARACTER: the last positional is the character."""
 
@@ -142,6 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=_batch)
+    q = sub.add_parser("cache", help="show the stage cache's size (entries, bytes per stage) or --clear it")
+    q.add_argument("--cache-dir", help="cache folder (default: $LUIVITON_CACHE or ~/.cache/luiviton)")
+    q.add_argument("--clear", action="store_true", help="delete every cache entry")
+    q.add_argument("--json", action="store_true")
+    q.set_defaults(func=_cache)
     return p
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .io import save_mesh, split_seams, write_glb, write_text_atomic
+from .io.paths import check_not_input
 from .mesh import vertex_normals
 from .preview import BODY_RGB, GARMENT_RGB, preview_sheet, save_png
 from .rig import GarmentSkin, dense_weights, transfer_weights
@@ -64,11 +65,15 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     os.makedirs(out_dir, exist_ok=True)
     ch = result.character.mesh
     stem = stem or f"{'+'.join(g.mesh.name for g in result.garments)}_on_{ch.name}"
+    inputs = [g.mesh.source for g in result.garments] + [ch.source]  # never written over (real paths)
+    if isinstance(preview, str):
+        check_not_input(preview, inputs, "preview")  # before anything is written
     outputs = {}
     meshes = [replace(g.mesh, frame=ch.frame) for g in result.garments]
     if "obj" in formats:
         for i, (m, v) in enumerate(zip(meshes, result.vertices)):
             p = os.path.join(out_dir, f"{stem}.{m.name}.obj" if len(meshes) > 1 else f"{stem}.obj")
+            check_not_input(p, inputs)
             outputs[f"obj:{m.name}" if len(meshes) > 1 else "obj"] = save_mesh(m, p, vertices=v)
     if "glb" in formats:
         skins = skeleton = None
@@ -93,6 +98,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
             parts.append(part)
         # bind pose = the current pose: inverse bind matrices from the joints' world frames
         p = os.path.join(out_dir, f"{stem}.glb")
+        check_not_input(p, inputs)
         write_glb(p, parts, skeleton=skeleton)
         outputs["glb"] = p
     if preview:
@@ -100,6 +106,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
         outputs["preview"] = save_png(render_preview(result), p)
     manifest = result.manifest(outputs)
     mp = os.path.join(out_dir, f"{stem}.result.json")
+    check_not_input(mp, inputs)
     outputs["manifest"] = mp
     manifest["outputs"] = outputs
     write_text_atomic(mp, json.dumps(manifest, indent=1))

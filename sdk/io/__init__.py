@@ -15,7 +15,9 @@ from ..errors import InvalidMeshError, OptionsError
 from ..mesh import Frame, Mesh, vertex_normals
 from .atomic import write_bytes_atomic, write_text_atomic
 from .gltf import read_gltf, split_seams, write_glb
-from .obj import format_obj, parse_obj
+from .obj import decode_obj, format_obj, parse_obj
+from .paths import check_not_input
+from .ply import read_ply
 from .validate import validate_mesh
 
 __all__ = ["load_mesh", "save_mesh", "load_garment", "load_character", "Garment", "Character",
@@ -39,10 +41,13 @@ def _read_any(path: str) -> Mesh:
     ext = os.path.splitext(path)[1].lower()
     if ext == ".obj":
         with open(path, "rb") as f:
-            text = f.read().decode("utf-8", errors="surrogateescape")
-        return parse_obj(text, path)
+            text, encoding = decode_obj(f.read(), path)
+        return parse_obj(text, path, encoding)
     if ext in (".glb", ".gltf"):
         return read_gltf(path)
+    if ext == ".ply":
+        with open(path, "rb") as f:
+            return read_ply(f.read(), path)
     try:
         import trimesh
 
@@ -56,6 +61,19 @@ def _read_any(path: str) -> Mesh:
     return Mesh(vertices=np.asarray(tm.vertices, dtype=np.float64).reshape(-1, 3), faces=faces,
                 uvs=np.asarray(uv, np.float64) if uv is not None and len(uv) == len(tm.vertices) else None,
                 face_uvs=faces.copy() if uv is not None and len(uv) == len(tm.vertices) else None)
+
+
+# Largest coordinate magnitude read, in file units: 10 m in mm is 1e4; 1e9 leaves room for any
+# offset scene while keeping squares and cross products far from float64 overflow.
+MAX_COORD = 1e9
+
+
+def _check_magnitude(V: np.ndarray, path: str, what: str) -> None:
+    big = np.isfinite(V) & (np.abs(V) > MAX_COORD)
+    if big.any():
+        i = int(np.argmax(big.any(axis=1)))
+        raise InvalidMeshError(f"{path}: the {what} has coordinates beyond ±{MAX_COORD:.0e} file units "
+                               f"(first at vertex {i}); not a plausible mesh in m, cm or mm")
 
 
 def load_mesh(path, units: str = "auto", up: str = "y", what: str = "mesh") -> Mesh:
@@ -79,6 +97,7 @@ def load_mesh(path, units: str = "auto", up: str = "y", what: str = "mesh") -> M
         raise InvalidMeshError(f"{path}: unreadable {what} file ({type(e).__name__}: {e})") from None
     mesh.source = path
     mesh.name = os.path.splitext(os.path.basename(path))[0]
+    _check_magnitude(mesh.vertices, path, what)
     if len(mesh.vertices) and np.isfinite(mesh.vertices).all():
         ptp = np.ptp(mesh.vertices, axis=0)
         if up == "auto":
@@ -133,13 +152,13 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
     V = mesh.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
     if V.shape != mesh.vertices.shape:
         raise InvalidMeshError(f"{path}: {V.shape[0]} vertices given for a mesh of {mesh.n_vertices}")
-    if mesh.source and os.path.abspath(mesh.source) == os.path.abspath(path):
-        raise OptionsError(f"output: {path} is the input file; inputs are never overwritten")
+    check_not_input(path, [mesh.source])
     P = mesh.frame.to_file(V)
     ext = os.path.splitext(path)[1].lower()
     if ext == ".obj":
         N = _corner_normals(mesh, V)
-        write_text_atomic(path, format_obj(mesh, P, None if N is None else mesh.frame.directions_to_file(N)))
+        text = format_obj(mesh, P, None if N is None else mesh.frame.directions_to_file(N))
+        write_bytes_atomic(path, text.encode(getattr(mesh.source_layout, "encoding", "utf-8")))
     elif ext == ".glb":
         src, faces, uv = split_seams(mesh)
         write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv,

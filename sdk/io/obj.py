@@ -26,6 +26,38 @@ class ObjLayout:
     vn_line_index: np.ndarray  # (K,) index into ``lines`` of each ``vn`` line
     v_file: np.ndarray      # (N,3) positions as parsed: unchanged vertices keep their text
     newline: str = "\n"
+    encoding: str = "utf-8"  # the file's (see decode_obj); written back the same way
+
+
+_MAX_INDEX = 1 << 40  # far beyond any mesh, far inside int64
+
+
+def decode_obj(data: bytes, path: str) -> tuple[str, str]:
+    """(text, encoding) of an OBJ file's bytes.
+
+    OBJ has no declared encoding: UTF-8 is tried first, then latin-1 (every byte maps to one
+    character, so a cp1252 comment from a Windows exporter loads, and writing the file back in
+    latin-1 reproduces its bytes). NUL bytes mean binary data, not an OBJ: refused.
+    """
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise InvalidMeshError(f"{path}: contains a NUL byte at offset {nul}; not an OBJ text file")
+    try:
+        return data.decode("utf-8"), "utf-8"
+    except UnicodeDecodeError:
+        return data.decode("latin-1"), "latin-1"
+
+
+def _split_lines(text: str) -> tuple[list, str]:
+    """Physical lines and the newline style; only \\n, \\r\\n and a lone \\r end a line (not the
+    other characters str.splitlines() splits on, which would change the text on write-back)."""
+    if "\n" not in text and "\r" in text:
+        return text.split("\r"), "\r"
+    newline = "\r\n" if "\r\n" in text[:4096] else "\n"
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    return [ln[:-1] if ln.endswith("\r") else ln for ln in lines], newline
 
 
 def _index(tok: str, n: int, what: str, path: str, lineno: int) -> int:
@@ -34,6 +66,8 @@ def _index(tok: str, n: int, what: str, path: str, lineno: int) -> int:
         i = int(tok)
     except ValueError:
         raise InvalidMeshError(f"{path}:{lineno}: bad {what} index {tok!r}") from None
+    if abs(i) > _MAX_INDEX:
+        raise InvalidMeshError(f"{path}:{lineno}: {what} index {tok[:24]} is out of range")
     if i > 0:
         return i - 1
     if i < 0:
@@ -50,14 +84,13 @@ def _floats(parts: list, k: int, path: str, lineno: int, what: str) -> list:
         raise InvalidMeshError(f"{path}:{lineno}: non-numeric value on a '{what}' line") from None
 
 
-def parse_obj(text: str, path: str = "<obj>") -> Mesh:
+def parse_obj(text: str, path: str = "<obj>", encoding: str = "utf-8") -> Mesh:
     """Parse OBJ text into a :class:`Mesh` in the file's own frame (no unit/axis change).
 
     Polygons are fan-triangulated (faces keep file order; an n-gon becomes n-2 consecutive
     triangles). Missing ``vt``/``vn`` on some faces are recorded as -1.
     """
-    newline = "\r\n" if "\r\n" in text[:4096] else "\n"
-    raw_lines = text.splitlines()
+    raw_lines, newline = _split_lines(text)
     lines: list = []
     # join backslash continuations so a logical line is one entry, but remember the raw text
     buf = ""
@@ -91,8 +124,8 @@ def parse_obj(text: str, path: str = "<obj>") -> Mesh:
             rest = s.split(None, 4)
             v_extra.append(rest[4] if len(rest) > 4 else "")
         elif tag == "vt":
-            uv = _floats(parts[1:], 1, path, li + 1, "vt")
-            uvs.append([uv[0], float(parts[2]) if len(parts) > 2 else 0.0])
+            uv = _floats(parts[1:], min(max(len(parts) - 1, 1), 2), path, li + 1, "vt")
+            uvs.append([uv[0], uv[1] if len(uv) > 1 else 0.0])
         elif tag == "vn":
             norms.append(_floats(parts[1:], 3, path, li + 1, "vn"))
             vn_idx.append(li)
@@ -146,7 +179,7 @@ def parse_obj(text: str, path: str = "<obj>") -> Mesh:
         G = np.where(G < 0, len(groups) - 1, G).astype(np.int32)
     layout = ObjLayout(lines=lines, v_line_index=np.asarray(v_idx, dtype=np.int64),
                        v_extra=v_extra, vn_line_index=np.asarray(vn_idx, dtype=np.int64), v_file=V.copy(),
-                       newline=newline)
+                       newline=newline, encoding=encoding)
     return Mesh(
         vertices=V, faces=F,
         uvs=np.asarray(uvs, dtype=np.float64).reshape(-1, 2) if has_uv else None,
