@@ -16,13 +16,17 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import io
 import json
 import os
 import re
 import sys
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from . import __version__
 from .results import load_result, result_path, save_result
@@ -46,6 +50,44 @@ def seal(npz: bytes, stage: str, key: str) -> bytes:
                          "sha256": hashlib.sha256(npz).hexdigest()}, sort_keys=True).encode()
     comment = _SEAL + header
     return npz[:-2] + len(comment).to_bytes(2, "little") + comment
+
+
+# wall-clock measurements inside stage results: zeroed in cache entries (see canonical_zip)
+_VOLATILE = frozenset({"timings", "seconds", "projections_per_s"})
+
+
+def _zero_volatile(o, volatile: bool = False):
+    if isinstance(o, dict):
+        return {k: _zero_volatile(v, volatile or k in _VOLATILE) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_zero_volatile(v, volatile) for v in o]
+    if volatile and isinstance(o, (int, float)) and not isinstance(o, bool):
+        return 0.0
+    return o
+
+
+def _canonical_header(npy: bytes) -> bytes:
+    arr = np.load(io.BytesIO(npy), allow_pickle=False)
+    header = _zero_volatile(json.loads(bytes(arr).decode("utf-8")))
+    out = io.BytesIO()
+    np.save(out, np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8), allow_pickle=False)
+    return out.getvalue()
+
+
+def canonical_zip(path: str) -> bytes:
+    """The npz at ``path`` re-packed so the same result gives the same bytes in every run: fixed
+    member order and timestamps (zip members otherwise carry the time of writing), and the
+    wall-clock measurements in a result header (``timings``, ``seconds``) zeroed: a cached
+    stage reports no time of its own."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for name in sorted(zin.namelist()):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            data = zin.read(name)
+            zout.writestr(info, _canonical_header(data) if name == "__header__.npy" else data)
+    return out.getvalue()
 
 
 def verify(data: bytes, stage: str, key: str) -> str | None:
@@ -234,8 +276,7 @@ class StageCache:
                 res.save(tmp)
             else:
                 save_result(res, tmp, key=key)
-            with open(tmp, "rb") as f:
-                write_bytes_atomic(p, seal(f.read(), stage, key))
+            write_bytes_atomic(p, seal(canonical_zip(tmp), stage, key))
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)

@@ -283,10 +283,14 @@ def _eigs(L: sp.spmatrix, M: sp.spmatrix, k: int, shift: float, retries: int) ->
         return np.maximum(w - shift, 0.0), U
     eps = shift
     last = None
+    # ARPACK's default start vector comes from its own generator, whose state differs between
+    # calls and processes: the eigenbasis (and every correspondence downstream) then changes by
+    # ~1e-5 between runs. A seeded start vector makes the result a function of the mesh alone.
+    v0 = np.random.default_rng(0).standard_normal(n)
     for _ in range(retries + 1):
         try:
             A = (L + eps * M).tocsc()
-            w, U = sla.eigsh(A, k=k, M=M, sigma=0.0, which="LM", tol=1e-8)
+            w, U = sla.eigsh(A, k=k, M=M, sigma=0.0, which="LM", tol=1e-8, v0=v0)
             if np.all(np.isfinite(w)) and np.all(np.isfinite(U)):
                 order = np.argsort(w)
                 return np.maximum(w[order] - eps, 0.0), U[:, order]

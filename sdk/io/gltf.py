@@ -35,6 +35,9 @@ _USES = {
     "inverseBindMatrices": ({"MAT4"}, {_F32: False}),
 }
 _GLB_JSON, _GLB_BIN = 0x4E4F534A, 0x004E4942
+# One buffer's limit: a 1M-vertex skinned mesh with UVs needs < 100 MiB; the limit keeps a
+# small .gltf from making the loader read (and allocate) an arbitrary file's worth of bytes.
+MAX_BUFFER_BYTES = 1 << 30
 
 
 def _list(obj: dict, key: str, path: str, where: str = "the glTF") -> list:
@@ -148,6 +151,9 @@ def _read_container(path: str) -> tuple[dict, list]:
         if not isinstance(b, dict):
             raise InvalidMeshError(f"{path}: buffers[{i}] is not an object")
         length = _int(b, "byteLength", path, f"buffer {i}", lo=1)
+        if length > MAX_BUFFER_BYTES:
+            raise InvalidMeshError(f"{path}: buffer {i} declares {length} bytes, more than the "
+                                   f"{MAX_BUFFER_BYTES >> 20} MiB a garment or character can need")
         uri = b.get("uri")
         if uri is None:
             if bin_chunk is None or i != 0:

@@ -43,6 +43,8 @@ def decode_obj(data: bytes, path: str) -> tuple[str, str]:
     if nul >= 0:
         raise InvalidMeshError(f"{path}: contains a NUL byte at offset {nul}; not an OBJ text file")
     try:
+        if data.startswith(b"\xef\xbb\xbf"):  # a BOM would hide the first line's tag
+            return data[3:].decode("utf-8"), "utf-8-sig"
         return data.decode("utf-8"), "utf-8"
     except UnicodeDecodeError:
         return data.decode("latin-1"), "latin-1"
