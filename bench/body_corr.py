@@ -31,6 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 sys.path.insert(0, str(ROOT / "tools" / "train_torch"))
 
 import synth  # noqa: E402  (torch-free generator of the synthetic bodies)
@@ -271,8 +272,7 @@ def main(argv=None):
            "goals": {"mee_after": 0.05, "swap": 0.02, "seconds_20k": 8.0},
            "summary": summary, "swap_pooled": pooled, "swap_per_part": per_part, "timing_20k": timing20k,
            "robots": robots, "per_body": per_body}
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(out, indent=1, default=float))
+    write_result(a.out, out, "body_corr")
     print(f"wrote {a.out}")
 
 

@@ -40,6 +40,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 import trimesh  # noqa: E402
 
@@ -372,8 +373,7 @@ def main():
         print(f"  {k:32s} " + ", ".join(f"{a}={b:.3g}" for a, b in r.items()))
     print("\nrobot collider:", json.dumps(res["robot"], indent=None))
     print("\ngarmentcode box mesh:", json.dumps(res["garmentcode"], indent=None))
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2, default=float))
+    write_result(a.out, res, "cloth", indent=2)
     print(f"\nwrote {a.out}")
 
 

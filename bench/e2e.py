@@ -25,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT  # noqa: E402
 from sdk.errors import LuivitonError  # noqa: E402
@@ -99,9 +100,7 @@ def main(argv=None):
         info, rows = run_pair(g, c)
         print_pair(name, info, rows)
         out[name] = dict(info=info, runs=rows)
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    with open(a.out, "w") as f:
-        json.dump(out, f, indent=1, default=float)
+    write_result(a.out, out, "e2e")
     return out
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import require, write_result  # noqa: E402  (bench/guard.py)
 
 from sdk.geometry import InsideTester  # noqa: E402
 from sdk.io import load_character, load_garment  # noqa: E402
@@ -81,6 +82,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     garments = sorted(glob.glob(str(EXT / "garments" / "*.obj")))
     bodies = sorted(glob.glob(str(EXT / "bodies" / "*.obj")))
+    require(garments and bodies, "external", f"no third-party garments/bodies (*.obj) under {EXT}")
     rows = []
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as base_cache:
         for bp in bodies:
@@ -110,9 +112,7 @@ def main(argv=None):
                   f"{r['seconds']:6.1f} | {base}")
         else:
             print(f"{r['garment']:26s} {r['character']:36s} {'no':>3s}  {r['error']}: {r['message'][:60]}")
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    with open(a.out, "w") as f:
-        json.dump(dict(quick=a.quick, pairs=rows), f, indent=1, default=float)
+    write_result(a.out, dict(quick=a.quick, pairs=rows), "external")
     return rows
 
 

@@ -35,6 +35,8 @@ from sdk.correspond.garment_to_proxy import GarmentCorrOptions, garment_to_proxy
 from sdk.geometry import SurfaceIndex  # noqa: E402
 from sdk.metrics import GeodesicOracle  # noqa: E402
 
+from guard import require, write_result  # noqa: E402
+
 HELD_OUT = ("tank", "skirt_flared")  # = tools/train_torch/garment_synth.HELD_OUT_CATEGORIES
 ARM_PARTS = set(range(16, 24))
 LEFT_PARTS = {1, 4, 7, 10, 13, 16, 18, 20, 22}
@@ -161,6 +163,28 @@ def garmentcode(body, opt):
     return out
 
 
+def regenerate_val(data_dir: str, per_category: int) -> list:
+    """The held-out validation garments, regenerated from their seeds (9_000_000 + i, categories
+    in turn; tools/train_torch/make_garment_dataset.py) when a clean checkout has none: the
+    same garments, hence the same numbers, as the set the README's table was measured on."""
+    import subprocess
+
+    import_path = os.path.join(ROOT, "tools", "train_torch", "make_garment_dataset.py")
+    require(os.path.basename(os.path.normpath(data_dir)) == "val", "garment_corr",
+            f"no validation garments (*.npz) in {data_dir}, and only a '.../val' folder can be regenerated")
+    sys.path.insert(0, os.path.dirname(import_path))
+    import garment_synth
+
+    n_val = per_category * len(garment_synth.CATEGORIES)
+    print(f"garment_corr: no validation garments in {data_dir}; regenerating {n_val} from their seeds", flush=True)
+    subprocess.run([sys.executable, import_path, "--out", os.path.dirname(os.path.normpath(data_dir)),
+                    "--n-train", "0", "--first-train", "0", "--n-val", str(n_val)], check=True,
+                   env=dict(os.environ, PYTHONPATH=ROOT))
+    files = sorted(glob.glob(os.path.join(data_dir, "*.npz")))
+    require(len(files) == n_val, "garment_corr", f"regeneration wrote {len(files)} of {n_val} garments to {data_dir}")
+    return files
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=os.path.join(ROOT, "data_gen", "garments", "val"))
@@ -179,6 +203,8 @@ def main(argv=None):
     oracle = GeodesicOracle(body.canonical, body.faces)
     index = SurfaceIndex.build(body.canonical, body.faces)
     files = sorted(glob.glob(os.path.join(a.data, "*.npz")))
+    if not files:
+        files = regenerate_val(a.data, a.per_category)
     by_cat: dict[str, list] = {}
     for f in files:
         cat = json.loads(str(np.load(f)["meta"]))["category"]
@@ -227,9 +253,7 @@ def main(argv=None):
                            turned_rows=fac),
                speed_10k=speed, garmentcode=gc, accuracy_seconds=t_acc, rows=rows,
                goals=dict(mge=0.06, mee=0.04, seconds_10k=8.0))
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    with open(a.out, "w") as fh:
-        json.dump(res, fh, indent=1)
+    write_result(a.out, res, "garment_corr")
 
     print(f"model {model.path.name}: {model.config.get('trained_steps')} steps, val MEE at export "
           f"{model.config.get('val_mee', float('nan')):.4f}")

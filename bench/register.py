@@ -36,6 +36,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 import sdk.body as sb  # noqa: E402
 from sdk.metrics import chamfer_distance, interpenetration_ratio  # noqa: E402
@@ -225,8 +226,7 @@ def main():
               f"{np.mean([x['filter_seconds'] for x in nf]):.1f}s")
     print(f"total {results['total_seconds']:.0f}s")
     outp = ROOT / "bench/results/register.json"
-    outp.parent.mkdir(parents=True, exist_ok=True)
-    outp.write_text(json.dumps(results, indent=1, default=float))
+    write_result(outp, results, "register")
     print(f"wrote {outp}")
 
 

@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 import sdk.body as sb  # noqa: E402
 from sdk import stages  # noqa: E402
@@ -195,7 +196,7 @@ def main():
               f"{s['outside_all_faces_total']:8d} {je} {dy} {s['seconds_mean']:5.1f}")
     out = ROOT / "bench/results"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "register_boxmesh.json").write_text(json.dumps(res, indent=1, default=float))
+    write_result(out / "register_boxmesh.json", res, "register_boxmesh")
     save_png(preview_sheet(panels, size=256), str(out / "register_boxmesh_garmentcode.png"))
     save_png(preview_sheet(spanels, size=200), str(out / "register_boxmesh_synthetic.png"))
     print(f"total {res['total_seconds']:.0f}s; wrote {out / 'register_boxmesh.json'} and the preview sheets")

@@ -186,6 +186,8 @@ def _obj_cases():
     yield "obj_tiny", "garment", {"g.obj": obj_text(V0 * 1e-5)}, "g.obj", (UE, "expected 0.05-10.0 m")
     yield "obj_huge_m", "garment", {"g.obj": obj_text(V0 * 1e5)}, "g.obj", (UE, "expected 0.05-10.0 m")
     yield "obj_vt_bad", "garment", {"g.obj": t + "vt 0 x\n"}, "g.obj", (IME, "non-numeric")
+    yield "obj_vt_nan", "garment", {"g.obj": t + "vt nan 0\nf 1/1 2/1 3/1\n"}, "g.obj", (IME, "texture coordinates hold NaN")
+    yield "obj_vn_inf", "garment", {"g.obj": t + "vn inf 0 1\nf 1//1 2//1 3//1\n"}, "g.obj", (IME, "normals hold NaN")
 
 
 def _gltf_cases():
@@ -380,9 +382,23 @@ def _option_cases():
     yield "inspect_cp1252_same_as_load", "inspect", {"g.obj": b"# f\xfcr\ng Jacke_f\xfcr\n" + obj_text().encode()}, "g.obj", ("ok", NV, NF)
 
 
+FUZZ_CRASHES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "fuzz_crashes")
+# inputs the fuzzers (tools/fuzz) found crashing the loaders, with the outcome they have since
+FUZZ_EXPECT = {
+    "gltf_snan_texcoord.glb": (IME, r"TEXCOORD_0\) holds NaN or infinite"),  # signalling NaN: a cast warning
+}
+
+
+def _fuzz_cases():
+    for fname, expect in sorted(FUZZ_EXPECT.items()):
+        with open(os.path.join(FUZZ_CRASHES, fname), "rb") as f:
+            data = f.read()
+        yield f"fuzz_{os.path.splitext(fname)[0]}", "garment", {fname: data}, fname, expect
+
+
 def cases():
     """Every corpus case, in a fixed order."""
-    return [c for gen in (_obj_cases, _gltf_cases, _ply_cases, _job_cases, _option_cases) for c in gen()]
+    return [c for gen in (_obj_cases, _gltf_cases, _ply_cases, _job_cases, _option_cases, _fuzz_cases) for c in gen()]
 
 
 # ----------------------------------------------------------------------------------------------

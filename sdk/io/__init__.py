@@ -110,8 +110,8 @@ def load_mesh(path, units: str = "auto", up: str = "y", what: str = "mesh") -> M
     mesh.frame = frame
     with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf are reported by validate_mesh
         mesh.vertices = frame.to_internal(mesh.vertices)
-    if mesh.normals is not None:
-        mesh.normals = np.asarray(mesh.normals) @ frame.R.T
+        if mesh.normals is not None:
+            mesh.normals = np.asarray(mesh.normals) @ frame.R.T
     # skin matrices stay in the file's frame: rigged output is written back in that frame
     validate_mesh(mesh, what)
     return mesh

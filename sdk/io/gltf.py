@@ -246,6 +246,9 @@ def _accessor(js: dict, buffers: list, idx, path: str, use: str | None = None) -
         out = np.zeros((count, nc), dtype=dt)
     if "sparse" in acc:
         out = _apply_sparse(js, buffers, acc["sparse"], out, dt, nc, path, what)
+    if dt.kind == "f" and not np.isfinite(out).all():
+        # checked before any cast: a signalling NaN would raise a floating-point warning there
+        raise InvalidMeshError(f"{path}: {what}{f' ({use})' if use else ''} holds NaN or infinite values")
     if acc.get("normalized") and dt.type in _NORM_DIV:
         return np.maximum(out.astype(np.float64) / _NORM_DIV[dt.type], -1.0)
     return out

@@ -143,7 +143,8 @@ def read_ply(data: bytes, path: str = "<ply>") -> Mesh:
     v = el["vertex"]
     if not all(k in v for k in "xyz"):
         raise InvalidMeshError(f"{path}: the PLY vertex element lacks x, y or z")
-    V = np.stack([np.asarray(v[k], np.float64) for k in "xyz"], axis=1).reshape(-1, 3)
+    with np.errstate(invalid="ignore"):  # NaN / inf (even signalling NaN) are reported by validate_mesh
+        V = np.stack([np.asarray(v[k], np.float64) for k in "xyz"], axis=1).reshape(-1, 3)
     F = np.zeros((0, 3), np.int64)
     face = el.get("face", {})
     rows = face.get("vertex_indices", face.get("vertex_index"))
@@ -152,7 +153,10 @@ def read_ply(data: bytes, path: str = "<ply>") -> Mesh:
     uv = None
     for a, b in _UV_NAMES:
         if a in v and b in v:
-            uv = np.stack([np.asarray(v[a], np.float64), np.asarray(v[b], np.float64)], axis=1)
+            with np.errstate(invalid="ignore"):
+                uv = np.stack([np.asarray(v[a], np.float64), np.asarray(v[b], np.float64)], axis=1)
+            if not np.isfinite(uv).all():
+                raise InvalidMeshError(f"{path}: the PLY's texture coordinates hold NaN or infinite values")
             break
     return Mesh(vertices=V, faces=F, uvs=uv, face_uvs=F.copy() if uv is not None else None)
 

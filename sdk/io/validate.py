@@ -27,6 +27,9 @@ def validate_mesh(mesh: Mesh, what: str = "mesh") -> None:
     if bad.any():
         raise InvalidMeshError(f"{src}: the {what} has {int(bad.sum())} vertices with NaN or infinite "
                                f"coordinates (first at index {int(np.argmax(bad))})")
+    for name, arr in (("texture coordinates", mesh.uvs), ("normals", mesh.normals)):
+        if arr is not None and not np.isfinite(arr).all():
+            raise InvalidMeshError(f"{src}: the {what}'s {name} hold NaN or infinite values")
     if F.min() < 0 or F.max() >= len(V):
         raise InvalidMeshError(f"{src}: the {what} has face indices outside [0, {len(V) - 1}] "
                                f"(min {int(F.min())}, max {int(F.max())})")

@@ -63,12 +63,18 @@ def main() -> int:
     ap.add_argument("--targets", nargs="+", default=["obj", "gltf", "ply", "job"])
     ap.add_argument("--work", default="/tmp/luiviton-fuzz")
     ap.add_argument("--out", default=os.path.join(ROOT, "bench", "results", "fuzz.json"))
+    ap.add_argument("--update", action="store_true",
+                    help="keep the other targets' entries of an existing report (re-running one target)")
     a = ap.parse_args()
     results, queue = [], list(a.targets)
     while queue:
         batch = [start(t, a.seconds, a.work) for t in queue[:a.parallel]]
         queue = queue[a.parallel:]
         results += [finish(r) for r in batch]
+    if a.update and os.path.exists(a.out):
+        with open(a.out) as f:
+            old = [r for r in json.load(f)["targets"] if r["target"] not in a.targets]
+        results = old + results
     report = {"tool": "atheris (libFuzzer)", "seconds_per_target": a.seconds, "parallel": a.parallel,
               "machine_cores": os.cpu_count(), "nice": 19, "limits": {"rss_mb": 2048, "per_input_s": 10},
               "targets": results, "total_crashes": sum(len(r["crashes"]) for r in results)}
