@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 from . import __version__
 from .errors import LuivitonError, OptionsError
+from .io.paths import safe_label
 from .schemas import validate
 
 ENGINES = ("local", "ray")
@@ -48,6 +49,10 @@ def load_job(path: str) -> dict:
         raise OptionsError(f"{path}: job file not found") from None
     except json.JSONDecodeError as e:
         raise OptionsError(f"{path}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise OptionsError(f"{path}: a job file must be UTF-8 (invalid byte at offset {e.start})") from None
+    except (OSError, RecursionError, ValueError) as e:
+        raise OptionsError(f"{path}: job file unreadable ({type(e).__name__})") from None
     return _resolve_job(job, os.path.dirname(os.path.abspath(path)), f"job {path}")
 
 
@@ -66,12 +71,13 @@ def _resolve_job(job: dict, base: str, what: str) -> dict:
     return job
 
 
+# labels become one safe path component: a name cannot write outside output_dir
 def outfit_label(outfit: dict, i: int) -> str:
-    return outfit.get("name", f"outfit{i}")
+    return safe_label(outfit.get("name", ""), f"outfit{i}")
 
 
 def character_label(cdesc: dict, i: int) -> str:
-    return cdesc.get("name", os.path.splitext(os.path.basename(cdesc["path"]))[0])
+    return safe_label(cdesc.get("name", os.path.splitext(os.path.basename(cdesc["path"]))[0]), f"character{i}")
 
 
 def dress_options(job: dict):
