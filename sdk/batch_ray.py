@@ -30,16 +30,25 @@ def ray_init_kwargs(address: str | None = None, workers: int | None = None) -> d
     return kw
 
 
+START_ATTEMPTS = 3  # a local Ray instance that does not come up in time is started again
+
+
 def init_ray(address: str | None = None, workers: int | None = None):
     """Start a local Ray instance (or join ``address``) as the batch engine does; returns ``ray``."""
     ray = _ray()
     if address is None:
         # Ray renices its workers (+15) by default: a local job's tasks run at the driver's priority
         os.environ.setdefault("RAY_worker_niceness", "0")
-    try:
-        ray.init(**ray_init_kwargs(address, workers))
-    except ConnectionError as e:
-        raise OptionsError(f"address {address}: no Ray cluster reachable ({e})") from None
+    for attempt in range(START_ATTEMPTS):
+        try:
+            ray.init(**ray_init_kwargs(address, workers))
+            return ray
+        except ConnectionError as e:
+            raise OptionsError(f"address {address}: no Ray cluster reachable ({e})") from None
+        except Exception as e:   # a local raylet that missed Ray's 30 s start-up window (a busy machine)
+            ray.shutdown()
+            if address is not None or "timed out during startup" not in str(e) or attempt == START_ATTEMPTS - 1:
+                raise
     return ray
 
 
