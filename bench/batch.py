@@ -1,15 +1,18 @@
 """Batch throughput: a 4 garments x 3 characters job, cold, on three engines in one run.
 
+    Ray, 2 workers   (ray.init(num_cpus=2): this machine's cores)
     local sequential (the simplest alternative: one process, the graph in order)
     Ray, 1 worker    (ray.init(num_cpus=1): the Ray overhead at equal parallelism)
-    Ray, 2 workers   (ray.init(num_cpus=2): this machine's cores)
+
+(in that order, each row written as soon as it is measured).
 
 Each engine starts from an empty stage cache, so all of them compute 4 garment nodes, 3 character
 nodes and 12 cloth/output pairs. Reported: wall time, pairs per minute, and the stage reuse
 factor (stages a pair-by-pair run without sharing would compute / stages the graph computed).
 Assets: the bundled demo t-shirt at 4 sizes (0.97, 1, 1.03, 1.06: distinct stage keys) and the
 demo character at 3 (1, 0.96, 1.04); the options are draft quality with a short transition so
-the bench finishes on a shared machine (--frames / --quality to change).
+the bench finishes on a shared machine (--frames / --quality to change); OBJ + rigged GLB per pair,
+no preview render (--preview to add it).
 
     PYTHONPATH=. .venv/bin/python bench/batch.py [--frames 8 --quality draft --correspondence auto]
 Writes bench/results/batch.json.
@@ -78,35 +81,46 @@ def main() -> None:
     ap.add_argument("--static-frames", type=int, default=4)
     ap.add_argument("--quality", default="draft")
     ap.add_argument("--correspondence", default="nearest")
+    ap.add_argument("--preview", action=argparse.BooleanOptionalAction, default=False,
+                    help="render each pair's preview (off: the bench times dressing, not rendering)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "batch.json"))
     a = ap.parse_args()
     options = {"quality": a.quality, "frames": a.frames, "static_frames": a.static_frames,
                "character_frames": min(4, a.frames + a.static_frames), "correspondence": a.correspondence,
-               "formats": ["obj", "glb"], "preview": True}
+               "formats": ["obj", "glb"], "preview": a.preview}
     rows = {}
     with tempfile.TemporaryDirectory() as folder:
         job = make_job(folder, options)
-        for name, engine, workers in (("local_sequential", "local", 1), ("ray_1_worker", "ray", 1),
-                                      ("ray_2_workers", "ray", 2)):
+        for name, engine, workers in ENGINES:
             rows[name] = run_engine(job, folder, name, engine, workers)
+            rows[name]["load_avg_1min_after"] = round(os.getloadavg()[0], 2)
             print(f"{name:<18s} {rows[name]['wall_s']:8.1f} s  {rows[name]['pairs_per_minute']:6.2f} pairs/min  "
                   f"reuse x{rows[name]['reuse_factor']}", flush=True)
-    base = rows["local_sequential"]["pairs_per_minute"]
+            write(a.out, options, rows)   # after every engine: a long run keeps what it measured
+    print(f"{'engine':<18s} {'wall s':>8s} {'pairs/min':>10s} {'x local':>8s} {'reuse':>6s}")
+    for k, r in rows.items():
+        print(f"{k:<18s} {r['wall_s']:8.1f} {r['pairs_per_minute']:10.2f} "
+              f"{r.get('speedup_vs_local_sequential', float('nan')):8.2f} {r['reuse_factor']:6.2f}")
+    print(f"wrote {a.out}")
+
+
+# the fastest first: on a busy machine the run may be cut short and keeps the rows it finished
+ENGINES = (("ray_2_workers", "ray", 2), ("local_sequential", "local", 1), ("ray_1_worker", "ray", 1))
+
+
+def write(path: str, options: dict, rows: dict) -> None:
+    base = rows.get("local_sequential", {}).get("pairs_per_minute")
     for r in rows.values():
-        r["speedup_vs_local_sequential"] = round(r["pairs_per_minute"] / base, 3)
+        if base:
+            r["speedup_vs_local_sequential"] = round(r["pairs_per_minute"] / base, 3)
     out = {"info": {"job": "4 garments x 3 characters, cold cache per engine", "options": options,
-                    "cpu_count": os.cpu_count(), "load_avg_at_end": os.getloadavg(),
+                    "cpu_count": os.cpu_count(), "engines_measured": list(rows),
                     "note": "one run, engines one after another on a machine shared with other work: "
                             "compare the rows with each other, not with other runs"},
            "runs": rows}
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    with open(a.out, "w", encoding="utf-8") as f:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
-    print(f"{'engine':<18s} {'wall s':>8s} {'pairs/min':>10s} {'x local':>8s} {'reuse':>6s}")
-    for k, r in rows.items():
-        print(f"{k:<18s} {r['wall_s']:8.1f} {r['pairs_per_minute']:10.2f} {r['speedup_vs_local_sequential']:8.2f} "
-              f"{r['reuse_factor']:6.2f}")
-    print(f"wrote {a.out}")
 
 
 if __name__ == "__main__":
