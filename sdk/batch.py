@@ -366,8 +366,29 @@ def _record_attempt(ctx: Context, node: Node) -> None:
 
 
 def execute(node: Node, ctx: Context, *parents):
-    """Run one node; returns (value, meta). Never raises for bad input or SDK bugs: the value is
-    then a :class:`Failed`. ``meta``: the node's stage log, events, seconds, pid (small)."""
+    """Run one node single-threaded (see THREAD_ENV); returns (value, meta). Never raises for bad
+    input or SDK bugs: the value is then a :class:`Failed`. ``meta``: the node's stage log,
+    events, seconds, pid (small)."""
+    from threadpoolctl import threadpool_limits
+
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)
+    try:
+        with threadpool_limits(limits=1):   # BLAS / OpenMP already loaded in this process
+            return _execute(node, ctx, *parents)
+    finally:
+        _restore_env(saved)
+
+
+def _restore_env(saved: dict) -> None:
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def _execute(node: Node, ctx: Context, *parents):
     _record_attempt(ctx, node)
     t0 = time.perf_counter()
     log = {"timings_s": {}, "cache": {}, "keys": {}, "fallbacks": [], "warnings": []}
@@ -440,8 +461,7 @@ def _run_pool(nodes: list, ctx: Context, workers: int, on_meta) -> dict:
                     on_meta(metas[n.id])
             return metas
     finally:
-        for k, v in saved.items():
-            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+        _restore_env(saved)
 
 
 def crashed_meta(node: Node, failed: Failed) -> dict:

@@ -110,8 +110,6 @@ class GarmentCorrModel:
             raise ModelFileError(f"{path}: garment correspondence model not found "
                                  "(export it with export/export_garment_corr.py)")
         so = ort.SessionOptions()
-        # batch workers run one thread per task (sdk.batch.THREAD_ENV)
-        threads = threads or int(os.environ.get("LUIVITON_ORT_THREADS", "0") or 0)
         if threads:
             so.intra_op_num_threads = int(threads)
         try:
@@ -151,6 +149,8 @@ _INDEX: dict[int, SurfaceIndex] = {}
 def load_model(path: str | os.PathLike | None = None, threads: int | None = None) -> GarmentCorrModel:
     """Cached model session (one per path and thread count)."""
     p = Path(path) if path is not None else DEFAULT_MODEL_PATH
+    # batch tasks run single-threaded (sdk.batch.THREAD_ENV)
+    threads = threads or int(os.environ.get("LUIVITON_ORT_THREADS", "0") or 0) or None
     key = (str(p.resolve()), threads)
     if key not in _MODELS:
         _MODELS[key] = GarmentCorrModel(p, threads)
