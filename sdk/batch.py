@@ -10,7 +10,9 @@ process pool with ``workers``), ``ray`` as Ray tasks (``sdk.batch_ray``), where 
 results reach the pair tasks through Ray's object store. A node never raises: a bad asset
 becomes a :class:`Failed` value that fails only the pairs depending on it. A pair whose outputs
 and pair record are complete and valid is skipped on a re-run (``resume``), so re-running a
-finished job does no work. The summary follows schemas/job_result.schema.json.
+finished job does no work. Every node runs single-threaded (BLAS, OpenMP, onnxruntime) on both
+engines: one task is one core, and both engines give the same bits. The summary follows
+schemas/job_result.schema.json.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 
 from . import __version__
 from .errors import LuivitonError, OptionsError
