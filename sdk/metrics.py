@@ -107,9 +107,136 @@ def edge_strain(vertices: np.ndarray, rest: np.ndarray, edges: np.ndarray) -> np
     return (l - l0) / np.maximum(l0, 1e-12)
 
 
-def strain_stats(vertices: np.ndarray, rest: np.ndarray, edges: np.ndarray) -> dict:
-    """Summary of :func:`edge_strain`: mean |strain|, p95 |strain|, max stretch, max compression."""
+def strain_stats(vertices: np.ndarray, rest: np.ndarray, edges: np.ndarray,
+                 exclude: np.ndarray | None = None) -> dict:
+    """Summary of :func:`edge_strain`: mean |strain|, p95 |strain|, max stretch, max compression.
+    exclude: (E,) bool, edges left out (box-mesh seam bridges: :func:`seam_bridge_edges`)."""
+    edges = np.asarray(edges)
+    if exclude is not None and (~np.asarray(exclude)).any():
+        edges = edges[~np.asarray(exclude)]
     s = edge_strain(vertices, rest, edges)
     a = np.abs(s)
     return {"mean_abs": float(a.mean()), "p95_abs": float(np.percentile(a, 95)),
             "max_stretch": float(s.max()), "max_compression": float(-s.min())}
+
+
+# ----------------------------------------------------------------------------- viewer-level metrics
+# What a viewer sees rather than what the vertices do: cloth faces through the body, body
+# poking out between cloth vertices, garments that slid down. Metres, y-up.
+
+# barycentric grid of level 3 without its corners: 6 edge points + the centroid
+_FACE_SAMPLES = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)
+                          if max(i, j, 3 - i - j) < 3], np.float64) / 3.0
+
+
+def face_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 7, 3) sample points per triangle: the level-3 barycentric grid minus the corners."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
+    return np.einsum("sk,fkd->fsd", _FACE_SAMPLES, tri)
+
+
+def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> np.ndarray:
+    """(F,) bool: garment triangles with any of their 7 sample points inside the character
+    (``inside``: the character's :class:`InsideTester`). Catches a face that passes through a
+    limb while all three of its vertices stay outside."""
+    S = face_samples(vertices, faces)
+    return inside(S.reshape(-1, 3)).reshape(S.shape[:2]).any(axis=1)
+
+
+def clipping_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> float:
+    """Share of garment triangles that clip into the character, in [0, 1] (:func:`clipped_faces`)."""
+    return float(clipped_faces(vertices, faces, inside).mean()) if len(faces) else 0.0
+
+
+def oriented_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V,3) unit area-weighted vertex normals, flipped per connected piece so they point away
+    from the piece's enclosed volume (outward for garments wound either way; a tube or a
+    shell around a body encloses positive volume with outward normals)."""
+    from scipy.sparse.csgraph import connected_components
+
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # 2 × area × normal
+    e = F[:, [0, 1, 1, 2]].reshape(-1, 2)
+    n_comp, comp = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(V),) * 2),
+                                        directed=False)
+    fc = comp[F[:, 0]]
+    centre = np.zeros((n_comp, 3))
+    np.add.at(centre, comp, V)
+    centre /= np.maximum(np.bincount(comp, minlength=n_comp), 1)[:, None]
+    vol = np.zeros(n_comp)
+    np.add.at(vol, fc, np.einsum("fd,fd->f", fn, V[F].mean(1) - centre[fc]))
+    fn = fn * np.where(vol[fc] < 0, -1.0, 1.0)[:, None]
+    vn = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
+
+
+POKE_TOL = 1e-3     # m: a body vertex closer than this to the cloth touches it, it does not poke
+POKE_REACH = 0.10   # m: body vertices farther than this from every cloth vertex are not covered
+
+
+def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, character_vertices: np.ndarray,
+                 inside: InsideTester, tol: float = POKE_TOL) -> dict:
+    """Character vertices showing through the cloth, within the region the garment covers.
+
+    A character vertex v pokes through when its closest garment point q (i) is not on the
+    garment's open-boundary ring (necklines, cuffs, hems: beyond them the body is uncovered),
+    (ii) lies inside the character (the cloth is under the skin there) and (iii) has v on its
+    outer side (along the outward cloth normal) more than ``tol`` away. An arm hanging beside a
+    dress fails (ii); a head above a neckline fails (i).
+    Returns {"count": int, "max_depth_mm": float, "vertices": (K,) ids}; depth = |v − q| in mm.
+    """
+    from .solve.register.geom import boundary_vertices
+
+    G = np.asarray(garment_vertices, np.float64)
+    Fg = np.asarray(garment_faces, np.int64)
+    C = np.asarray(character_vertices, np.float64)
+    near = cKDTree(G).query(C, distance_upper_bound=POKE_REACH)[0] < np.inf
+    cand = np.nonzero(near)[0]
+    none = {"count": 0, "max_depth_mm": 0.0, "vertices": np.zeros(0, np.int64)}
+    if len(cand) == 0:
+        return none
+    d, q, f, bary = SurfaceIndex.build(G, Fg).query(C[cand])
+    corner = Fg[f, np.argmax(bary, axis=1)]
+    covered = ~boundary_vertices(Fg, len(G))[corner]
+    n = np.einsum("mk,mkd->md", bary, oriented_vertex_normals(G, Fg)[Fg[f]])
+    outside = np.einsum("md,md->m", C[cand] - q, n) > 0
+    sel = covered & outside & (d > tol)
+    sel[sel] = inside(q[sel])
+    if not sel.any():
+        return none
+    return {"count": int(sel.sum()), "max_depth_mm": float(d[sel].max() * 1e3), "vertices": cand[sel]}
+
+
+def slid(rest_vertices: np.ndarray, final_vertices: np.ndarray, anchor: np.ndarray,
+         rest_proxy: np.ndarray, final_proxy: np.ndarray, proxy_faces: np.ndarray, height: float) -> float:
+    """How far the garment's anchor (waistband of a bottom; neckline and shoulders of a top)
+    moved down the body between the rest garment around the proxy fitted inside it and the
+    final drape, in body heights (positive = lower than worn; 0 for an empty anchor).
+
+    Each anchor vertex is tied to its closest point on the rest-fitted proxy (``rest_proxy``
+    vertices); the same surface point on the proxy fitted to the character (``final_proxy``,
+    same faces), plus the vertex's rest height offset, is where it should sit. Characters are
+    upright (y-up), so down the body is −y."""
+    a = np.asarray(anchor, np.int64)
+    if len(a) == 0:
+        return 0.0
+    P = np.asarray(rest_vertices, np.float64)[a]
+    _, q, f, bary = SurfaceIndex.build(rest_proxy, proxy_faces).query(P)
+    target = np.einsum("mk,mkd->md", bary, np.asarray(final_proxy, np.float64)[np.asarray(proxy_faces)[f]])
+    expected_y = target[:, 1] + (P[:, 1] - q[:, 1])
+    return float(np.mean(expected_y - np.asarray(final_vertices, np.float64)[a, 1]) / height)
+
+
+def seam_bridge_edges(rest_vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(E,) bool: box-mesh seam bridges among ``edges`` (the slivers the cloth stage repairs,
+    :func:`sdk.solve.cloth.rest.repair_box_mesh_rest`); all False for ordinary garments."""
+    from .solve.cloth.rest import SLIVER_FACTOR, repair_box_mesh_rest
+
+    rep = repair_box_mesh_rest(rest_vertices, faces)
+    if rep.rest_triangles is None:
+        return np.zeros(len(edges), dtype=bool)
+    R = np.asarray(rest_vertices, np.float64)
+    return np.linalg.norm(R[edges[:, 0]] - R[edges[:, 1]], axis=1) > SLIVER_FACTOR * rep.median_edge

@@ -189,7 +189,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     log.timings_s["total"] = time.perf_counter() - t_all
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
-    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
+    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders, gfit, cfit, body, gcorr)
     metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
     return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,

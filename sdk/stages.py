@@ -351,16 +351,56 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     return res
 
 
+TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
+
+
+def anchor_vertices(garment, corr: GarmentCorrespondence | None, body) -> np.ndarray:
+    """Vertex ids that hold the garment up: a bottom's waistband (:func:`waistband`), else the
+    rest vertices within TOP_BAND of the highest one (neckline and shoulders)."""
+    V = np.asarray(garment.vertices)
+    if corr is not None:
+        w = waistband(V, garment.faces, corr, body)
+        if len(w):
+            return w
+    return np.nonzero(V[:, 1] >= V[:, 1].max() - TOP_BAND)[0]
+
+
 def dressing_metrics(verts: list, garments: list, character, cloth,
-                     colliders: CharacterColliders | None = None) -> dict:
-    from .metrics import strain_stats
+                     colliders: CharacterColliders | None = None, gfit: ProxyFit | None = None,
+                     cfit: ProxyDFit | None = None, body=None, gcorr: GarmentCorrespondence | None = None) -> dict:
+    """Metrics of a drape against the real character: interpenetration (vertices inside), the
+    viewer-level ``clipping_faces`` / ``poke_through_*`` / ``slid`` (sdk.metrics), mean and p95
+    |edge strain| against the rest shape without box-mesh seam bridges. ``slid`` needs both fits,
+    the body and the garment correspondence (None when they are not given)."""
+    from . import metrics as M
 
     tester = (colliders or CharacterColliders(character)).inside
     out = {}
     allv = np.concatenate(verts)
+    allf = np.concatenate([g.faces + o for g, o in zip(garments, np.cumsum([0] + [len(v) for v in verts])[:-1])])
     out["interpenetration_ratio"] = float(tester(allv).mean())
-    for g, v in zip(garments, verts):
-        s = strain_stats(v, g.vertices, g.mesh.edges_unique())
+    clipped = M.clipped_faces(allv, allf, tester)
+    out["clipping_faces"] = float(clipped.mean())
+    out["clipping_faces_count"] = int(clipped.sum())
+    poke = M.poke_through(allv, allf, character.vertices, tester)
+    out["poke_through_count"] = poke["count"]
+    out["poke_through_max_mm"] = poke["max_depth_mm"]
+    fits = gfit is not None and cfit is not None and body is not None
+    if fits:
+        rest_proxy, final_proxy = gfit.vertices(body), cfit.vertices(body)
+        height = float(np.ptp(np.asarray(character.vertices)[:, 1]))
+    offs = np.cumsum([0] + [len(v) for v in verts])
+    slids = []
+    for g, v, a, b in zip(garments, verts, offs[:-1], offs[1:]):
+        edges = g.mesh.edges_unique()
+        s = M.strain_stats(v, g.vertices, edges, exclude=M.seam_bridge_edges(g.vertices, g.faces, edges))
         out[f"{g.mesh.name}.mean_abs_strain"] = s["mean_abs"]
         out[f"{g.mesh.name}.p95_abs_strain"] = s["p95_abs"]
+        if fits:
+            sub = None if gcorr is None else GarmentCorrespondence(gcorr.face_id[a:b], gcorr.bary[a:b],
+                                                                   gcorr.confidence[a:b], gcorr.method)
+            sl = M.slid(g.vertices, v, anchor_vertices(g, sub, body), rest_proxy, final_proxy, body.faces, height)
+            out[f"{g.mesh.name}.slid"] = sl
+            slids.append(sl)
+    out["slid"] = float(max(slids)) if slids else None
     return out

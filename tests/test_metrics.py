@@ -145,3 +145,89 @@ def test_inside_robot_character():
     assert T(centre)[0]
     far = np.array([[0.0, 1.0, 1.0], [1.0, 1.0, 0.0]])
     assert not T(far).any()
+
+
+def _grid_box(half, k):
+    """Closed box of side 2·half, every face a regular 2^k × 2^k grid (welded)."""
+    m = trimesh.creation.box(extents=[2 * half] * 3)
+    for _ in range(k):
+        m = m.subdivide()
+    m.merge_vertices()
+    return np.asarray(m.vertices, float), np.asarray(m.faces)
+
+
+def _dented_box_case():
+    """A 0.30 m cube character (1.9 cm grid) in a 0.32 m closed box "garment" (1 cm grid) whose
+    top has a 9 × 9-vertex square pushed 1 cm below the cube's top: the faces touching it clip,
+    and the 5 × 5 cube-top vertices over the dent poke through (10 mm over the flat part)."""
+    CV, CF = _grid_box(0.15, 4)
+    GV, GF = _grid_box(0.16, 5)
+    dent = (np.abs(GV[:, 1] - 0.16) < 1e-9) & (np.abs(GV[:, 0]) <= 0.04 + 1e-9) & (np.abs(GV[:, 2]) <= 0.04 + 1e-9)
+    GV[dent, 1] = 0.14
+    return CV, CF, GV, GF, dent
+
+
+def test_clipping_faces_and_poke_through_known_counts():
+    CV, CF, GV, GF, dent = _dented_box_case()
+    assert dent.sum() == 81
+    inside = InsideTester.build(CV, CF)
+    clipped = metrics.clipped_faces(GV, GF, inside)
+    # a face with one dented corner has its 2/3-weight sample 3.3 mm under the cube's top; a
+    # face without one lies 1 cm above the cube
+    want = np.isin(GF, np.nonzero(dent)[0]).any(axis=1)
+    assert want.sum() == 198 and (clipped == want).all()
+    np.testing.assert_allclose(metrics.clipping_faces(GV, GF, inside), 198 / len(GF))
+    poke = metrics.poke_through(GV, GF, CV, inside)
+    over = (np.abs(CV[:, 1] - 0.15) < 1e-9) & (np.abs(CV[:, 0]) < 0.04) & (np.abs(CV[:, 2]) < 0.04)
+    assert poke["count"] == over.sum() == 25
+    assert sorted(poke["vertices"]) == sorted(np.nonzero(over)[0])
+    np.testing.assert_allclose(poke["max_depth_mm"], 10.0, atol=1e-6)
+    # the undented garment: nothing clips, nothing pokes
+    GV0, _ = _grid_box(0.16, 5)
+    assert metrics.clipping_faces(GV0, GF, inside) == 0.0
+    assert metrics.poke_through(GV0, GF, CV, inside)["count"] == 0
+
+
+def test_poke_through_ignores_uncovered_body_and_winding():
+    CV, CF, GV, GF, dent = _dented_box_case()
+    inside = InsideTester.build(CV, CF)
+    # the garment wound the other way round is the same garment
+    assert metrics.poke_through(GV, GF[:, ::-1], CV, inside)["count"] == 25
+    # a body part beside the garment (a second cube 5 cm to its side) is not poking through it
+    side = CV + [0.40, 0.0, 0.0]
+    both_v, both_f = np.vstack([CV, side]), np.vstack([CF, CF + len(CV)])
+    r = metrics.poke_through(GV, GF, both_v, InsideTester.build(both_v, both_f))
+    assert r["count"] == 25 and (r["vertices"] < len(CV)).all()
+
+
+def test_slid_in_body_heights():
+    proxy, pf = _grid_box(0.2, 2)
+    garment = proxy * 1.05
+    anchor = np.nonzero(garment[:, 1] > 0.2)[0]
+    # the body moved up 0.3 m and the garment with it: nothing slid
+    assert abs(metrics.slid(garment, garment + [0, 0.3, 0], anchor, proxy, proxy + [0, 0.3, 0], pf, 2.0)) < 1e-9
+    # the garment stayed 0.3 m lower than the body: slid 0.3 / 2 body heights
+    np.testing.assert_allclose(metrics.slid(garment, garment, anchor, proxy, proxy + [0, 0.3, 0], pf, 2.0), 0.15)
+    assert metrics.slid(garment, garment, anchor[:0], proxy, proxy, pf, 2.0) == 0.0
+
+
+def test_strain_without_seam_bridges():
+    # two flat panels 0.4 m apart joined by long bridge triangles (a box mesh in miniature)
+    n = 21
+    x, y = np.meshgrid(np.linspace(0, 0.2, n), np.linspace(0, 0.2, n))
+    panel = np.c_[x.ravel(), y.ravel(), np.zeros(n * n)]
+    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j) for i in range(n - 1) for j in range(n - 1)]
+    F1 = np.array([(a, b, c) for a, b, c, d in quads] + [(a, c, d) for a, b, c, d in quads])
+    V = np.vstack([panel, panel + [0, 0, 0.4]])
+    left0, left1 = np.arange(0, n * n, n), np.arange(0, n * n, n) + n * n
+    bridges = [(left0[i], left0[i + 1], left1[i]) for i in range(n - 1)] + \
+        [(left0[i + 1], left1[i + 1], left1[i]) for i in range(n - 1)]
+    F = np.vstack([F1, F1 + n * n, bridges])
+    E = np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    bridge = metrics.seam_bridge_edges(V, F, E)
+    assert bridge.sum() == 2 * n - 1   # the n straight bridges and n - 1 diagonals
+    # sewn: the second panel moved next to the first; panels unstretched, bridges shrunk 40x
+    sewn = V.copy()
+    sewn[n * n:, 2] = 0.01
+    assert metrics.strain_stats(sewn, V, E, exclude=bridge)["mean_abs"] < 1e-12
+    assert metrics.strain_stats(sewn, V, E)["mean_abs"] > 0.01
