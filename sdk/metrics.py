@@ -136,11 +136,23 @@ def face_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> np.ndarray:
-    """(F,) bool: garment triangles with any of their 7 sample points inside the character
-    (``inside``: the character's :class:`InsideTester`). Catches a face that passes through a
-    limb while all three of its vertices stay outside."""
-    S = face_samples(vertices, faces)
-    return inside(S.reshape(-1, 3)).reshape(S.shape[:2]).any(axis=1)
+    """(F,) bool: garment triangles with any of their 7 sample points (:func:`face_samples`)
+    inside the character (``inside``: the character's :class:`InsideTester`). Catches a face
+    that passes through a limb while all three of its vertices stay outside.
+
+    The edge samples (at 1/3 and 2/3) are shared by the two faces of an edge: each is tested
+    once (4 points per face instead of 7 on a closed mesh)."""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    if len(F) == 0:
+        return np.zeros(0, dtype=bool)
+    fe = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    E, inv = np.unique(fe, axis=0, return_inverse=True)
+    a, b = V[E[:, 0]], V[E[:, 1]]
+    P = np.concatenate([(2 * a + b) / 3, (a + 2 * b) / 3, V[F].mean(axis=1)])
+    hit = inside(P)
+    edge_hit = hit[:len(E)] | hit[len(E):2 * len(E)]
+    return edge_hit[inv.reshape(-1, 3)].any(axis=1) | hit[2 * len(E):]
 
 
 def clipping_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> float:

@@ -1,0 +1,270 @@
+"""Realistic corpus: 44 garment x character pairs as studios have them (bench/realistic_corpus),
+each dressed by the real command line (`luiviton dress ... --json`) in its own process, judged
+on what a viewer sees.
+
+Variants in the same run, per pair (--variants):
+  ours     this checkout, networks on;
+  nearest  this checkout, `--correspondence nearest` (both networks replaced by nearest-point
+           projection onto the proxy: the simplest alternative);
+  start    the issue's starting point: main at commit ac0a636 in a git worktree (--start-tree,
+           made with `git worktree add /tmp/base11 ac0a636` when missing).
+Every variant is measured here on the OBJ it wrote, the same way (independently of the SDK's
+own manifest metrics, which the starting point does not have): interpenetration and
+clipping_faces / poke-through against the character (sdk.metrics), mean / p95 |edge strain|
+against the rest garment without box-mesh seam bridges, `slid` from landmarks (the anchor's
+height relative to the pelvis / neck of the body the garment was made on vs. the character's,
+in character heights), and facing (the garment's front on the character's front).
+success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, mean strain <=
+5 %, slid <= 0.05, facing right.
+
+    OMP_NUM_THREADS=1 PYTHONPATH=. nice .venv/bin/python bench/realistic.py [--only d_tshirt,gr3]
+        [--jobs 2] [--variants ours,nearest,start] [--full] [--generate-only]
+Generated meshes are cached under bench/realistic_corpus/cache/ (ignored by git); outputs go to
+out/realistic/<variant>/<pair>/. Results merge into bench/results/realistic.json (rows of pairs
+not run keep their last values), plus the contact sheet bench/results/realistic_sheet.png.
+Exits non-zero when the corpus cannot be generated or no pair ran.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench.realistic_corpus.corpus import PAIRS, materialise  # noqa: E402
+
+CACHE = ROOT / "bench" / "realistic_corpus" / "cache"
+OUT = ROOT / "out" / "realistic"
+RESULTS = ROOT / "bench" / "results" / "realistic.json"
+SHEET = ROOT / "bench" / "results" / "realistic_sheet.png"
+START_COMMIT = "ac0a636"
+LIMITS = dict(clipping_faces=0.005, poke_mm=5.0, strain=0.05, slid=0.05)
+QUICK = ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
+
+
+def judge(meta: dict, out_obj: str, tester) -> dict:
+    """Viewer-level measures of one written drape (character frame, metres)."""
+    from sdk import metrics as M
+    from sdk.io import load_character, load_garment
+
+    a = meta["arrays"]
+    g = load_garment(out_obj)
+    V = np.asarray(g.vertices, np.float64)
+    ch = load_character(meta["character_obj"])
+    topo = V.shape == a["rest"].shape and np.array_equal(np.asarray(g.faces), a["faces"])
+    if not topo or not np.all(np.isfinite(V)):
+        return dict(finite=bool(np.all(np.isfinite(V))), topology=bool(topo))
+    F = a["faces"]
+    E = np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    st = M.strain_stats(V, a["rest"], E, exclude=M.seam_bridge_edges(a["rest"], F, E))
+    poke = M.poke_through(V, F, ch.vertices, tester)
+    # slid: the anchor's height above its landmark on the garment's own body, carried to the
+    # character (scaled with the garment), against where it ended
+    ref_g, ref_c = ((meta["garment_pelvis_y"], meta["character_pelvis_y"]) if meta["bottom"]
+                    else (meta["garment_neck_y"], meta["character_neck_y"]))
+    anc = a["anchor"]
+    expected = ref_c + (a["rest"][anc, 1].mean() - ref_g)
+    slid = float((expected - V[anc, 1].mean()) / meta["character_height"])
+    front, f = a["front"], np.asarray(meta["facing"])
+    d = V[front].mean(0) - V[~front].mean(0)
+    facing = float(d[[0, 2]] @ f[[0, 2]] / max(np.linalg.norm(d[[0, 2]]), 1e-9))
+    return dict(finite=True, topology=True, interpenetration=float(tester(V).mean()),
+                clipping_faces=M.clipping_faces(V, F, tester), poke_count=poke["count"], poke_mm=poke["max_depth_mm"],
+                strain_mean=st["mean_abs"], strain_p95=st["p95_abs"], slid=slid, facing_cos=facing)
+
+
+def success(m: dict) -> bool:
+    return bool(m.get("ok") and m.get("finite") and m.get("topology")
+                and m["clipping_faces"] <= LIMITS["clipping_faces"] and m["poke_mm"] <= LIMITS["poke_mm"]
+                and m["strain_mean"] <= LIMITS["strain"] and m["slid"] <= LIMITS["slid"] and m["facing_cos"] > 0)
+
+
+def dress(variant: str, meta: dict, start_tree: Path, full: bool) -> dict:
+    name = Path(meta["garment_obj"]).parent.name
+    out = OUT / variant / name
+    tree = start_tree if variant == "start" else ROOT
+    cmd = [sys.executable, "-m", "sdk.cli", "dress", meta["garment_obj"], meta["character_obj"], "-o", str(out),
+           "--cache-dir", str(OUT / f"cache-{variant}"), "--json", "--quiet", "--format", "obj",
+           "--correspondence", "nearest" if variant == "nearest" else "auto"] + ([] if full else QUICK)
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    t = time.perf_counter()
+    r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
+    row = dict(seconds=round(time.perf_counter() - t, 1), exit_code=r.returncode)
+    try:
+        man = json.loads(r.stdout)
+    except json.JSONDecodeError:
+        man = None
+    if r.returncode == 0 and man and man.get("ok"):
+        row.update(ok=True, obj=man["outputs"]["obj"], preview=man["outputs"].get("preview"),
+                   warnings=man.get("warnings"), fallbacks=man.get("fallbacks"),
+                   sdk_metrics={k: v for k, v in man["metrics"].items() if "." not in k})
+    elif man and not man.get("ok", True):
+        row.update(ok=False, error=man.get("error"), message=man.get("message"))
+    else:
+        tail = r.stderr.strip().splitlines()
+        row.update(ok=False, error="crash", message=tail[-1] if tail else f"exit {r.returncode}")
+    return row
+
+
+def run_pair(pair, meta, variants, start_tree, full) -> dict:
+    from sdk.geometry import InsideTester
+    from sdk.io import load_character
+
+    ch = load_character(meta["character_obj"])
+    tester = InsideTester.build(ch.vertices, ch.faces)
+    row = dict(pair=pair.name, garment=pair.garment, character=pair.character, size=pair.size,
+               kind=meta["garment_spec"]["kind"], source=meta["garment_spec"]["source"], yaw_deg=meta["yaw_deg"],
+               n_vertices=int(len(meta["arrays"]["rest"])))
+    for v in variants:
+        r = dress(v, meta, start_tree, full)
+        if r["ok"]:
+            r.update(judge(meta, r["obj"], tester))
+        r["success"] = success(r)
+        row[v] = r
+    print(json.dumps({"pair": pair.name, **{v: (row[v]["success"], row[v].get("error")) for v in variants}}), flush=True)
+    return row
+
+
+def ensure_start_tree(path: Path) -> Path:
+    if not (path / "sdk" / "cli.py").exists():
+        subprocess.run(["git", "worktree", "add", "--detach", str(path), START_COMMIT], cwd=ROOT, check=True)
+    for m in ("garment_corr.onnx", "body_corr.onnx", "proxy_body.npz"):   # untracked model files travel along
+        src, dst = ROOT / "sdk" / "models" / m, path / "sdk" / "models" / m
+        if src.exists() and not dst.exists():
+            os.symlink(src, dst)
+    return path
+
+
+def summarise(rows: list, variants: list) -> dict:
+    out = {}
+    for v in variants:
+        rs = [r[v] for r in rows if v in r]
+        ok = [r for r in rs if r.get("ok") and r.get("finite")]
+        med = (lambda k: float(np.median([r[k] for r in ok])) if ok else None)
+        turned = [r[v] for r in rows if v in r and r["yaw_deg"] != 0]
+        out[v] = {"cases": len(rs), "success": int(sum(r["success"] for r in rs)),
+                  "dressed": len(ok), "success_rate": float(np.mean([r["success"] for r in rs])) if rs else None,
+                  "pass_clipping": int(sum(r.get("clipping_faces", 1) <= LIMITS["clipping_faces"] for r in ok)),
+                  "pass_poke": int(sum(r.get("poke_mm", 1e9) <= LIMITS["poke_mm"] for r in ok)),
+                  "pass_strain": int(sum(r.get("strain_mean", 1) <= LIMITS["strain"] for r in ok)),
+                  "pass_slid": int(sum(r.get("slid", 1) <= LIMITS["slid"] for r in ok)),
+                  "facing_right_turned": int(sum(r.get("facing_cos", -1) > 0 for r in turned)), "turned": len(turned),
+                  "median_clipping_faces": med("clipping_faces"), "median_poke_mm": med("poke_mm"),
+                  "median_strain_mean": med("strain_mean"), "median_slid": med("slid"),
+                  "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}
+    return out
+
+
+def contact_sheet(rows: list, variant: str, path: Path, thumb: int = 160) -> None:
+    """All pairs' previews (row 1 of each: the garment around the proxy fitted inside it; row 2:
+    the dressed character), labelled with the pair and its verdict."""
+    from PIL import Image, ImageDraw
+
+    cells = []
+    for r in rows:
+        p = (r.get(variant) or {}).get("preview")
+        im = Image.open(p).convert("RGB") if p and os.path.exists(p) else Image.new("RGB", (thumb, 2 * thumb), "grey")
+        im = im.resize((thumb, int(thumb * im.height / im.width)))
+        cells.append((r, im))
+    if not cells:
+        return
+    cols = 11
+    h = max(im.height for _, im in cells) + 24
+    sheet = Image.new("RGB", (cols * thumb, ((len(cells) + cols - 1) // cols) * h), "white")
+    d = ImageDraw.Draw(sheet)
+    for i, (r, im) in enumerate(cells):
+        x, y = (i % cols) * thumb, (i // cols) * h
+        sheet.paste(im, (x, y + 24))
+        v = r.get(variant) or {}
+        tag = "OK" if v.get("success") else ("x " + (v.get("error") or "fail")[:12] if not v.get("ok") else "x")
+        d.text((x + 2, y), f"{i + 1}. {r['garment']}", fill="black")
+        d.text((x + 2, y + 11), f"{r['character']} {r['size'] or ''} {tag}", fill="green" if v.get("success") else "red")
+    tmp = path.with_suffix(".tmp.png")
+    sheet.save(tmp)
+    os.replace(tmp, path)
+
+
+def print_table(rows: list, variants: list) -> None:
+    def cell(m):
+        if not m:
+            return f"{'-':>30s}"
+        if not m.get("ok"):
+            return f"{(m.get('error') or 'fail')[:30]:>30s}"
+        if not m.get("topology"):
+            return f"{'topology/finite lost':>30s}"
+        return (f"{'Y' if m['success'] else 'n'} {100 * m['clipping_faces']:5.2f} {m['poke_mm']:5.1f} "
+                f"{100 * m['strain_mean']:5.1f} {m['slid']:+6.3f} {'f' if m['facing_cos'] > 0 else 'B'}")
+    hdr = " ".join(f"{v + ': ok clip% pokemm str% slid f':>30s}" for v in variants)
+    print(f"\n{'pair':52s} {hdr}")
+    for r in rows:
+        print(f"{r['pair']:52s} " + " ".join(cell(r.get(v)) for v in variants))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", default="", help="comma-separated substrings of pair names")
+    ap.add_argument("--jobs", type=int, default=1, help="pairs dressed at once")
+    ap.add_argument("--variants", default="ours,nearest,start")
+    ap.add_argument("--start-tree", default="/tmp/base11", help=f"git worktree of {START_COMMIT}")
+    ap.add_argument("--full", action="store_true", help="standard quality (default: draft, 20+8 frames)")
+    ap.add_argument("--generate-only", action="store_true", help="build the corpus and stop")
+    ap.add_argument("--out", default=str(RESULTS))
+    a = ap.parse_args(argv)
+    from sdk.body import load_default_body
+
+    body = load_default_body()
+    keys = [k for k in a.only.split(",") if k]
+    pairs = [p for p in PAIRS if not keys or any(k in p.name for k in keys)]
+    if not pairs:
+        print(f"no pair matches --only {a.only!r}", file=sys.stderr)
+        return 2
+    metas = {}
+    for p in pairs:   # any failure here is fatal: the bench never runs on a partial corpus silently
+        metas[p.name] = materialise(p, body, str(ROOT.parent), str(CACHE))
+    print(f"corpus: {len(pairs)} pairs ready under {CACHE}", flush=True)
+    if a.generate_only:
+        return 0
+    variants = [v for v in a.variants.split(",") if v]
+    start_tree = ensure_start_tree(Path(a.start_tree)) if "start" in variants else Path(a.start_tree)
+    with ThreadPoolExecutor(max(1, a.jobs)) as ex:
+        new = list(ex.map(lambda p: run_pair(p, metas[p.name], variants, start_tree, a.full), pairs))
+    old = {}
+    if os.path.exists(a.out):
+        with open(a.out) as f:
+            old = {r["pair"]: r for r in json.load(f).get("pairs", [])}
+    for r in new:
+        old[r["pair"]] = {**old.get(r["pair"], {}), **r}
+    order = [p.name for p in PAIRS]
+    rows = sorted(old.values(), key=lambda r: order.index(r["pair"]) if r["pair"] in order else 1e9)
+    all_variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
+    summary = summarise(rows, all_variants)
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    doc = dict(corpus_pairs=len(PAIRS), quality="standard" if a.full else "draft, 20+8 frames", limits=LIMITS,
+               start_commit=START_COMMIT, summary=summary, pairs=rows)
+    tmp = a.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1, default=float)
+    os.replace(tmp, a.out)
+    print_table(rows, all_variants)
+    print("\nsummary:", json.dumps(summary, indent=1))
+    if "ours" in all_variants:
+        contact_sheet(rows, "ours", SHEET)
+    if "start" in all_variants:
+        contact_sheet(rows, "start", SHEET.with_name("realistic_sheet_start.png"))
+    if not any(r.get(v, {}).get("ok") for r in new for v in variants):
+        print("no pair was dressed", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""Garments of the realistic corpus (NumPy + SciPy + OpenCV, no torch), deterministic from
+their spec, cached as .npz under an ignored folder.
+
+* ``draped``: a garment of our flat-panel generator (``tools/train_torch/garment_synth.py``,
+  seeds 5.5e6+, never the training seeds 1e6+ or the validation seeds 9e6+) cut around a
+  posed proxy body, then draped on that body under gravity by our own cloth solver (bottoms
+  held at the waistband, as they are worn): the rest shape a studio's garment has after
+  simulation (hanging cloth, folds, loose where it is loose).
+* ``box``: a box mesh (flat front / back panels joined by seam slivers, GarmentCode's
+  pre-simulation layout) of a synthetic garment (``sdk.solve.register.synthetic``).
+* ``garmentcode``: the four public GarmentCode samples in ``shared/data/external/garments``.
+
+Each comes with what the bench needs to judge a drape without the SDK: the body it was made on
+(pelvis / neck heights, height), its anchor vertices (waistband of a bottom, else neckline and
+shoulders) and which vertices are on its front. Metres, y-up, front +z.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+BOTTOMS = ("trousers", "shorts", "skirt_straight", "skirt_flared", "skirt_aline")
+WAIST_BAND = 0.03   # m below a bottom's highest open edge: its waistband
+TOP_BAND = 0.05     # m below a top's highest vertex: neckline and shoulders
+DRAPE_FRAMES = 36   # static frames under gravity (1.2 s at 30 fps): loose cloth has settled
+GC_BODIES = {  # GarmentCode measurement bodies of the samples (MANIFEST.md): height, hip / crotch / neck levels (m)
+    "sample_shirt_longsleeve": (1.88, 0.939, 0.835, 1.599), "sample_shorts": (1.88, 0.939, 0.835, 1.599),
+    "sample_skirt_pencil_slit": (1.58, 0.777, 0.702, 1.332), "sample_dress_wrap": (1.58, 0.777, 0.702, 1.332)}
+
+
+@dataclass(frozen=True)
+class GarmentSpec:
+    """source: draped | box | garmentcode. kind: a garment_synth category (plus 'skirt_aline',
+    a flared skirt with a small flare), a synthetic box kind (shirt, longsleeve, shorts,
+    trousers, dress) or a GarmentCode sample name. select: an optional rule the seed scan must
+    meet (sleeveless, long, short, aline, flared). n_vertices: generator target."""
+    name: str
+    source: str
+    kind: str
+    seed: int = 0
+    select: str = ""
+    n_vertices: int = 6000
+
+
+@dataclass
+class CorpusGarment:
+    """vertices (N,3) m, faces (F,3); body_height / pelvis_y / neck_y of the body it was made
+    and draped on (m); anchor (K,) vertex ids; front (N,) bool; bottom: held at the waist."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    body_height: float
+    pelvis_y: float
+    neck_y: float
+    anchor: np.ndarray
+    front: np.ndarray
+    bottom: bool
+    info: dict
+
+
+def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool) -> np.ndarray:
+    """Waistband (open-edge vertices within WAIST_BAND of the highest) of a bottom, else every
+    vertex within TOP_BAND of the highest (neckline and shoulders)."""
+    from sdk.solve.register.geom import boundary_vertices
+
+    y = vertices[:, 1]
+    if bottom:
+        b = np.nonzero(boundary_vertices(faces, len(vertices)))[0]
+        return b[y[b] >= y[b].max() - WAIST_BAND]
+    return np.nonzero(y >= y.max() - TOP_BAND)[0]
+
+
+def _category(kind: str) -> str:
+    return "skirt_flared" if kind == "skirt_aline" else kind
+
+
+def _selected(g, kind: str, select: str, lm: dict) -> bool:
+    """Does generated garment g meet the seed-scan rule?"""
+    arm = np.isin(g.part, (16, 17, 18, 19, 20, 21, 22, 23)).mean()
+    low = float(g.vertices[:, 1].min())
+    ratio = g.meta["params"].get("hem_ratio", 1.0)
+    rules = {"": True, "sleeveless": arm < 0.01, "long": low < lm["knee"] - 0.1, "short": low > lm["knee"],
+             "aline": ratio < 1.6, "flared": ratio > 1.9}
+    ok = rules[select]
+    if kind == "skirt_aline":
+        ok = ok and ratio < 1.6
+    return bool(ok)
+
+
+def _body_instance(body, seed: int, category: str):
+    """The posed proxy garment_synth cut garment ``seed`` around (its first random draws)."""
+    from tools.train_torch import garment_synth as gs
+
+    rng = np.random.default_rng(seed)
+    arm = float(rng.uniform(0.0, 60.0))
+    bottoms = category in ("trousers", "shorts")
+    leg = float(rng.uniform(4.0, 9.0) if bottoms else rng.uniform(0.0, 4.0))
+    return gs.pose_body(body, rng, arm, leg)
+
+
+def _drape(body, bi, V, F, bottom: bool):
+    """Our cloth solver, DRAPE_FRAMES static frames under gravity on the posed proxy ``bi``."""
+    from sdk.solve.cloth import ClothOptions, Pins, simulate
+    from sdk.solve.transition import BodySequence
+
+    seq = BodySequence(np.repeat(bi.vertices[None], DRAPE_FRAMES, axis=0), np.asarray(body.faces, np.int64))
+    pins = None
+    if bottom:
+        pins = Pins(anchor_of(V, F, True), attach_to_body=True, compliance=1e-6)
+    res = simulate(V, F, V, seq, ClothOptions(material="cotton"), pins=pins)
+    return res.vertices, {k: float(np.asarray(v)[-1]) for k, v in res.stats.items()
+                          if k in ("mean_abs_strain", "penetrations")}
+
+
+def _draped(spec: GarmentSpec, body) -> dict:
+    from tools.train_torch import garment_synth as gs
+
+    cat = _category(spec.kind)
+    ov = dict(seam_mode="welded", pockets=False, tsplit=False, flip=False, flatten=0.0)
+    for k in range(40):     # seed scan: the first garment that meets the rule
+        seed = 5_500_000 + 1000 * spec.seed + k
+        g = gs.generate_garment(body, seed, category=cat, n_vertices=spec.n_vertices, overrides=ov)
+        bi = _body_instance(body, seed, cat)
+        lm = dict(knee=float(bi.joints[[4, 5], 1].mean()))
+        if _selected(g, spec.kind, spec.select, lm):
+            break
+    else:
+        raise RuntimeError(f"{spec.name}: no seed in 40 meets rule {spec.select!r}")
+    if np.abs(bi.vertices).max() == 0 or g.meta["label_dist_mean"] > 0.1:
+        raise RuntimeError(f"{spec.name}: the body instance does not match the generator's")
+    V = np.asarray(g.vertices, np.float64)
+    F = np.asarray(g.faces, np.int64)
+    bottom = spec.kind in BOTTOMS
+    D, st = _drape(body, bi, V, F, bottom)
+    J = bi.joints
+    return dict(vertices=D, faces=F, body_height=float(np.ptp(bi.vertices[:, 1])), pelvis_y=float(J[[1, 2], 1].mean()),
+                neck_y=float(J[12, 1]), front=V[:, 2] > J[0, 2], bottom=bottom,
+                info=dict(seed=seed, category=cat, drape=st, n_vertices=len(V), body_floor=float(bi.vertices[:, 1].min())))
+
+
+def _box(spec: GarmentSpec, body) -> dict:
+    from sdk.solve.register.synthetic import make_box_garment
+
+    g = make_box_garment(body, 5_600_000 + spec.seed, spec.kind)
+    out = body.forward(g.params["pose"], g.params["betas"], g.params["transl"])
+    J = out.joints
+    return dict(vertices=np.asarray(g.vertices, np.float64), faces=np.asarray(g.faces, np.int64),
+                body_height=float(np.ptp(out.vertices[:, 1])), pelvis_y=float(J[[1, 2], 1].mean()),
+                neck_y=float(J[12, 1]), front=g.vertices[:, 2] > J[0, 2], bottom=spec.kind in ("shorts", "trousers"),
+                info=dict(seed=5_600_000 + spec.seed, kind=spec.kind, body_floor=float(out.vertices[:, 1].min())))
+
+
+def _garmentcode(spec: GarmentSpec, shared: str) -> dict:
+    from sdk.io import load_garment
+
+    g = load_garment(f"{shared}/shared/data/external/garments/{spec.kind}.obj")
+    h, hip, crotch, neck = GC_BODIES[spec.kind]
+    V = np.asarray(g.vertices, np.float64)
+    return dict(vertices=V, faces=np.asarray(g.faces, np.int64), body_height=h, pelvis_y=0.5 * (hip + crotch),
+                neck_y=neck, front=V[:, 2] > 0.0, bottom=spec.kind in ("sample_shorts", "sample_skirt_pencil_slit"),
+                info=dict(sample=spec.kind, body_floor=0.0))
+
+
+def spec_key(spec: GarmentSpec) -> str:
+    """Cache key: the spec and the generator / solver sources it was made with."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    root = os.path.dirname(os.path.dirname(here))
+    h = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode())
+    for rel in ("tools/train_torch/garment_synth.py", "sdk/solve/register/synthetic.py", "bench/realistic_corpus/garments.py",
+                "sdk/solve/cloth/solver.py"):
+        with open(os.path.join(root, rel), "rb") as f:
+            h.update(f.read())
+    return h.hexdigest()[:16]
+
+
+def make_garment(spec: GarmentSpec, body, shared: str, cache_dir: str) -> CorpusGarment:
+    """Build (or load from ``cache_dir``) one corpus garment. Raises on any failure."""
+    path = os.path.join(cache_dir, f"{spec.name}-{spec_key(spec)}.npz")
+    if os.path.exists(path):
+        z = np.load(path, allow_pickle=False)
+        d = {k: z[k] for k in z.files}
+        d["info"] = json.loads(str(d["info"]))
+    else:
+        d = {"draped": lambda: _draped(spec, body), "box": lambda: _box(spec, body),
+             "garmentcode": lambda: _garmentcode(spec, shared)}[spec.source]()
+        if not np.all(np.isfinite(d["vertices"])):
+            raise RuntimeError(f"{spec.name}: generated garment is not finite")
+        os.makedirs(cache_dir, exist_ok=True)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **{k: v for k, v in d.items() if k != "info"}, info=json.dumps(d["info"], default=float))
+        os.replace(tmp, path)
+    V = np.asarray(d["vertices"], np.float64)
+    F = np.asarray(d["faces"], np.int64)
+    bottom = bool(d["bottom"])
+    return CorpusGarment(vertices=V, faces=F, body_height=float(d["body_height"]), pelvis_y=float(d["pelvis_y"]),
+                         neck_y=float(d["neck_y"]), anchor=anchor_of(V, F, bottom), front=np.asarray(d["front"], bool),
+                         bottom=bottom, info=d["info"])

@@ -1,0 +1,37 @@
+"""The realistic corpus's composition and the determinism of its characters (bench/realistic.py)."""
+import numpy as np
+import pytest
+
+from bench.realistic_corpus.characters import make_character
+from bench.realistic_corpus.corpus import C, G, PAIRS
+
+
+@pytest.fixture(scope="module")
+def body():
+    from sdk.body import load_default_body
+
+    return load_default_body()
+
+
+def test_corpus_composition():
+    assert len(PAIRS) >= 40 and len({p.name for p in PAIRS}) == len(PAIRS)
+    kinds = {G[p.garment].kind for p in PAIRS if G[p.garment].source == "draped"}
+    assert len(kinds) >= 10
+    assert sum(G[n].source == "box" for n in {p.garment for p in PAIRS}) >= 8
+    assert sum(G[n].source == "garmentcode" for n in {p.garment for p in PAIRS}) == 4
+    yaws = {C[p.character].yaw_deg for p in PAIRS}
+    assert {90.0, 180.0, 270.0, 30.0, -30.0} <= yaws
+    styles = {C[p.character].style for p in PAIRS}
+    assert {"child", "big_head", "long_limbs", "short_limbs", "heavy", "robot_narrow", "gr2", "gr3"} <= styles
+    assert {p.size for p in PAIRS} >= {"XS", "S", "M", "L", "XL", "XXL"}
+
+
+def test_characters_deterministic_and_turned(body):
+    a = make_character(C["robot_narrow_A"], body, "/nonexistent")
+    b = make_character(C["robot_narrow_A"], body, "/nonexistent")
+    assert np.array_equal(a.vertices, b.vertices) and a.vertices[:, 1].min() == 0.0
+    assert 0.3 * a.height < a.pelvis_y < a.neck_y < a.height
+    p = make_character(C["plain_A"], body, "/nonexistent")
+    t = make_character(C["plain_yaw180"], body, "/nonexistent")
+    np.testing.assert_allclose(t.vertices[:, [0, 2]], -p.vertices[:, [0, 2]], atol=1e-9)
+    np.testing.assert_allclose(t.facing, [0, 0, -1], atol=1e-12)
