@@ -31,6 +31,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -51,8 +52,10 @@ LIMITS = dict(clipping_faces=0.005, poke_mm=5.0, strain=0.05, slid=0.05)
 QUICK = ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
 
 
-def judge(meta: dict, out_obj: str, tester) -> dict:
-    """Viewer-level measures of one written drape (character frame, metres)."""
+def judge(meta: dict, out_obj: str, tester, sdk_metrics: dict | None = None) -> dict:
+    """Viewer-level measures of one written drape (character frame, metres). Clipping and
+    poke-through come from the SDK's manifest when it has them (same functions, same meshes:
+    the corpus characters are metres, y-up), else are measured here (the starting point)."""
     from sdk import metrics as M
     from sdk.io import load_character, load_garment
 
@@ -66,7 +69,11 @@ def judge(meta: dict, out_obj: str, tester) -> dict:
     F = a["faces"]
     E = np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
     st = M.strain_stats(V, a["rest"], E, exclude=M.seam_bridge_edges(a["rest"], F, E))
-    poke = M.poke_through(V, F, ch.vertices, tester)
+    sm = sdk_metrics or {}
+    if "clipping_faces" in sm:
+        clip, poke = sm["clipping_faces"], {"count": sm["poke_through_count"], "max_depth_mm": sm["poke_through_max_mm"]}
+    else:
+        clip, poke = M.clipping_faces(V, F, tester), M.poke_through(V, F, ch.vertices, tester)
     # slid: the anchor's height above its landmark on the garment's own body, carried to the
     # character (scaled with the garment), against where it ended
     ref_g, ref_c = ((meta["garment_pelvis_y"], meta["character_pelvis_y"]) if meta["bottom"]
@@ -78,7 +85,7 @@ def judge(meta: dict, out_obj: str, tester) -> dict:
     d = V[front].mean(0) - V[~front].mean(0)
     facing = float(d[[0, 2]] @ f[[0, 2]] / max(np.linalg.norm(d[[0, 2]]), 1e-9))
     return dict(finite=True, topology=True, interpenetration=float(tester(V).mean()),
-                clipping_faces=M.clipping_faces(V, F, tester), poke_count=poke["count"], poke_mm=poke["max_depth_mm"],
+                clipping_faces=clip, poke_count=poke["count"], poke_mm=poke["max_depth_mm"],
                 strain_mean=st["mean_abs"], strain_p95=st["p95_abs"], slid=slid, facing_cos=facing)
 
 
@@ -127,7 +134,7 @@ def run_pair(pair, meta, variants, start_tree, full) -> dict:
     for v in variants:
         r = dress(v, meta, start_tree, full)
         if r["ok"]:
-            r.update(judge(meta, r["obj"], tester))
+            r.update(judge(meta, r["obj"], tester, r.get("sdk_metrics")))
         r["success"] = success(r)
         row[v] = r
     print(json.dumps({"pair": pair.name, **{v: (row[v]["success"], row[v].get("error")) for v in variants}}), flush=True)
@@ -209,6 +216,28 @@ def print_table(rows: list, variants: list) -> None:
         print(f"{r['pair']:52s} " + " ".join(cell(r.get(v)) for v in variants))
 
 
+def write_results(path: str, new: list, full: bool):
+    """Merge ``new`` rows into the results file (other pairs keep their last rows; a variant
+    not run keeps its last result) and rewrite the summary; returns (rows, variants)."""
+    old = {}
+    if os.path.exists(path):
+        with open(path) as f:
+            old = {r["pair"]: r for r in json.load(f).get("pairs", [])}
+    for r in new:
+        old[r["pair"]] = {**old.get(r["pair"], {}), **r}
+    order = [p.name for p in PAIRS]
+    rows = sorted(old.values(), key=lambda r: order.index(r["pair"]) if r["pair"] in order else 1e9)
+    variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
+    doc = dict(corpus_pairs=len(PAIRS), quality="standard" if full else "draft, 20+8 frames", limits=LIMITS,
+               start_commit=START_COMMIT, summary=summarise(rows, variants), pairs=rows)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1, default=float)
+    os.replace(tmp, path)
+    return rows, variants
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", default="", help="comma-separated substrings of pair names")
@@ -235,27 +264,21 @@ def main(argv=None) -> int:
         return 0
     variants = [v for v in a.variants.split(",") if v]
     start_tree = ensure_start_tree(Path(a.start_tree)) if "start" in variants else Path(a.start_tree)
+    lock = threading.Lock()
+    new = []
+
+    def one(p):
+        r = run_pair(p, metas[p.name], variants, start_tree, a.full)
+        with lock:   # results land as they come: a long run can be read (and committed) midway
+            new.append(r)
+            write_results(a.out, new, a.full)
+        return r
+
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
-        new = list(ex.map(lambda p: run_pair(p, metas[p.name], variants, start_tree, a.full), pairs))
-    old = {}
-    if os.path.exists(a.out):
-        with open(a.out) as f:
-            old = {r["pair"]: r for r in json.load(f).get("pairs", [])}
-    for r in new:
-        old[r["pair"]] = {**old.get(r["pair"], {}), **r}
-    order = [p.name for p in PAIRS]
-    rows = sorted(old.values(), key=lambda r: order.index(r["pair"]) if r["pair"] in order else 1e9)
-    all_variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
-    summary = summarise(rows, all_variants)
-    os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    doc = dict(corpus_pairs=len(PAIRS), quality="standard" if a.full else "draft, 20+8 frames", limits=LIMITS,
-               start_commit=START_COMMIT, summary=summary, pairs=rows)
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(doc, f, indent=1, default=float)
-    os.replace(tmp, a.out)
+        list(ex.map(one, pairs))
+    rows, all_variants = write_results(a.out, new, a.full)
     print_table(rows, all_variants)
-    print("\nsummary:", json.dumps(summary, indent=1))
+    print("\nsummary:", json.dumps(summarise(rows, all_variants), indent=1))
     if "ours" in all_variants:
         contact_sheet(rows, "ours", SHEET)
     if "start" in all_variants:
