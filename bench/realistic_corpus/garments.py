@@ -101,15 +101,20 @@ def _body_instance(body, seed: int, category: str):
     return gs.pose_body(body, rng, arm, leg)
 
 
-def _drape(body, bi, V, F, bottom: bool):
-    """Our cloth solver, DRAPE_FRAMES static frames under gravity on the posed proxy ``bi``."""
+HELD = BOTTOMS + ("dress",)   # held at their anchor while draping (a dress form holds a dress by its straps)
+MAX_DROP = 0.02                 # m: a drape whose anchor sank more than this fell off its body: next seed
+
+
+def _drape(body, bi, V, F, bottom: bool, held: bool):
+    """Our cloth solver, DRAPE_FRAMES static frames under gravity on the posed proxy ``bi``;
+    ``held``: the anchor rides on the body (soft), as a waistband or a dress form's straps."""
     from sdk.solve.cloth import ClothOptions, Pins, simulate
     from sdk.solve.transition import BodySequence
 
     seq = BodySequence(np.repeat(bi.vertices[None], DRAPE_FRAMES, axis=0), np.asarray(body.faces, np.int64))
     pins = None
-    if bottom:
-        pins = Pins(anchor_of(V, F, True), attach_to_body=True, compliance=1e-6)
+    if held:
+        pins = Pins(anchor_of(V, F, bottom), attach_to_body=True, compliance=1e-6)
     res = simulate(V, F, V, seq, ClothOptions(material="cotton"), pins=pins)
     return res.vertices, {k: float(np.asarray(v)[-1]) for k, v in res.stats.items()
                           if k in ("mean_abs_strain", "penetrations")}
@@ -125,16 +130,20 @@ def _draped(spec: GarmentSpec, body) -> dict:
         g = gs.generate_garment(body, seed, category=cat, n_vertices=spec.n_vertices, overrides=ov)
         bi = _body_instance(body, seed, cat)
         lm = dict(knee=float(bi.joints[[4, 5], 1].mean()))
-        if _selected(g, spec.kind, spec.select, lm):
+        if not _selected(g, spec.kind, spec.select, lm):
+            continue
+        if g.meta["label_dist_mean"] > 0.1:
+            raise RuntimeError(f"{spec.name}: the body instance does not match the generator's")
+        V = np.asarray(g.vertices, np.float64)
+        F = np.asarray(g.faces, np.int64)
+        bottom = spec.kind in BOTTOMS
+        D, st = _drape(body, bi, V, F, bottom, spec.kind in HELD)
+        anc = anchor_of(V, F, bottom)
+        st["anchor_drop_m"] = float(V[anc, 1].mean() - D[anc, 1].mean())
+        if st["anchor_drop_m"] <= MAX_DROP:
             break
     else:
-        raise RuntimeError(f"{spec.name}: no seed in 40 meets rule {spec.select!r}")
-    if np.abs(bi.vertices).max() == 0 or g.meta["label_dist_mean"] > 0.1:
-        raise RuntimeError(f"{spec.name}: the body instance does not match the generator's")
-    V = np.asarray(g.vertices, np.float64)
-    F = np.asarray(g.faces, np.int64)
-    bottom = spec.kind in BOTTOMS
-    D, st = _drape(body, bi, V, F, bottom)
+        raise RuntimeError(f"{spec.name}: no seed in 40 meets rule {spec.select!r} and stays up when draped")
     J = bi.joints
     return dict(vertices=D, faces=F, body_height=float(np.ptp(bi.vertices[:, 1])), pelvis_y=float(J[[1, 2], 1].mean()),
                 neck_y=float(J[12, 1]), front=V[:, 2] > J[0, 2], bottom=bottom,
@@ -164,14 +173,19 @@ def _garmentcode(spec: GarmentSpec, shared: str) -> dict:
                 info=dict(sample=spec.kind, body_floor=0.0))
 
 
+DRAPE_VERSION = 2   # bump when the drape recipe above changes
+
+
 def spec_key(spec: GarmentSpec) -> str:
-    """Cache key: the spec and the generator / solver sources it was made with."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    root = os.path.dirname(os.path.dirname(here))
-    h = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode())
-    for rel in ("tools/train_torch/garment_synth.py", "sdk/solve/register/synthetic.py", "bench/realistic_corpus/garments.py",
-                "sdk/solve/cloth/solver.py"):
-        with open(os.path.join(root, rel), "rb") as f:
+    """Cache key: the spec, the drape recipe version and the garment generator's source. The
+    cloth solver's own changes do not invalidate a drape (the corpus is data; regenerating all
+    of it costs ~10 CPU-minutes a garment): delete the cache folder to redrape."""
+    from tools.train_torch import garment_synth as gs
+
+    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION if spec.source == "draped" else 0),
+                                  sort_keys=True).encode())
+    if spec.source == "draped":
+        with open(gs.__file__, "rb") as f:
             h.update(f.read())
     return h.hexdigest()[:16]
 
