@@ -41,6 +41,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.guard import bad_summary_fields  # noqa: E402
 from bench.realistic_corpus.corpus import PAIRS, materialise  # noqa: E402
 
 CACHE = ROOT / "bench" / "realistic_corpus" / "cache"
@@ -230,6 +231,9 @@ def write_results(path: str, new: list, full: bool):
     variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
     doc = dict(corpus_pairs=len(PAIRS), quality="standard" if full else "draft, 20+8 frames", limits=LIMITS,
                start_commit=START_COMMIT, summary=summarise(rows, variants), pairs=rows)
+    bad = bad_summary_fields(doc["summary"])
+    if bad:   # never replace a good result by a broken one (raised into main: exit non-zero)
+        raise RuntimeError(f"realistic: summary not finite or empty at {', '.join(bad[:10])}; not writing {path}")
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
