@@ -250,32 +250,46 @@ def main(argv=None) -> int:
     ap.add_argument("--start-tree", default="/tmp/base11", help=f"git worktree of {START_COMMIT}")
     ap.add_argument("--full", action="store_true", help="standard quality (default: draft, 20+8 frames)")
     ap.add_argument("--generate-only", action="store_true", help="build the corpus and stop")
+    ap.add_argument("--skip-done", action="store_true", help="skip pair x variant already dressed in --out")
     ap.add_argument("--out", default=str(RESULTS))
     a = ap.parse_args(argv)
     from sdk.body import load_default_body
 
     body = load_default_body()
     keys = [k for k in a.only.split(",") if k]
-    pairs = [p for p in PAIRS if not keys or any(k in p.name for k in keys)]
+    # --only also orders the run: pairs matching an earlier key go first
+    rank = (lambda p: min([i for i, k in enumerate(keys) if k in p.name] or [len(keys)]))
+    pairs = sorted([p for p in PAIRS if not keys or rank(p) < len(keys)], key=rank)
     if not pairs:
         print(f"no pair matches --only {a.only!r}", file=sys.stderr)
         return 2
-    metas = {}
-    for p in pairs:   # any failure here is fatal: the bench never runs on a partial corpus silently
-        metas[p.name] = materialise(p, body, str(ROOT.parent), str(CACHE))
-    print(f"corpus: {len(pairs)} pairs ready under {CACHE}", flush=True)
-    if a.generate_only:
+    if a.generate_only:   # any failure here is fatal: the bench never runs on a partial corpus silently
+        for p in pairs:
+            materialise(p, body, str(ROOT.parent), str(CACHE))
+        print(f"corpus: {len(pairs)} pairs ready under {CACHE}", flush=True)
         return 0
     variants = [v for v in a.variants.split(",") if v]
     start_tree = ensure_start_tree(Path(a.start_tree)) if "start" in variants else Path(a.start_tree)
+    done = {}
+    if a.skip_done and os.path.exists(a.out):
+        with open(a.out) as f:
+            done = {r["pair"]: {v for v in variants if (r.get(v) or {}).get("ok")} for r in json.load(f)["pairs"]}
     lock = threading.Lock()
     new = []
 
     def one(p):
-        r = run_pair(p, metas[p.name], variants, start_tree, a.full)
+        # generated when its turn comes (a failure raises: exit non-zero; rows so far are kept)
+        meta = materialise(p, body, str(ROOT.parent), str(CACHE))
+        todo = [v for v in variants if v not in done.get(p.name, set())]
+        if not todo:
+            return None
+        r = run_pair(p, meta, todo, start_tree, a.full)
         with lock:   # results land as they come: a long run can be read (and committed) midway
             new.append(r)
-            write_results(a.out, new, a.full)
+            rows, vs = write_results(a.out, new, a.full)
+            for v in ("ours", "start"):
+                if v in vs:
+                    contact_sheet(rows, v, SHEET if v == "ours" else SHEET.with_name("realistic_sheet_start.png"))
         return r
 
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
@@ -287,7 +301,7 @@ def main(argv=None) -> int:
         contact_sheet(rows, "ours", SHEET)
     if "start" in all_variants:
         contact_sheet(rows, "start", SHEET.with_name("realistic_sheet_start.png"))
-    if not any(r.get(v, {}).get("ok") for r in new for v in variants):
+    if new and not any(r.get(v, {}).get("ok") for r in new for v in variants):
         print("no pair was dressed", file=sys.stderr)
         return 1
     return 0
