@@ -225,7 +225,7 @@ def pair_stages(garments: list, character: Character, gs: GarmentStages, cs: Cha
     log.timings_s["total"] = time.perf_counter() - t0
     V = cloth.vertices
     verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
-    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
+    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders, gfit, cfit, body, gs.corr)
     metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
     return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
