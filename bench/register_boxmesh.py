@@ -113,7 +113,7 @@ def main():
                garmentcode=[], synthetic=[])
 
     # ---- GarmentCode samples ----------------------------------------------------------------
-    sources = ["nearest"] + (["network"] if os.path.exists(stages.GARMENT_MODEL) else [])
+    sources = ["nearest"] + (["network"] if os.path.exists(stages.model_path("garment_corr")) else [])
     if "network" not in sources:
         print("network correspondences: sdk/models/garment_corr.onnx missing, nearest-point only")
     panels = []

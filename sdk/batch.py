@@ -35,7 +35,10 @@ def run_job(path: str, quiet: bool = False) -> dict:
     from .outputs import write_outputs
     from .pipeline import DressOptions, dress
 
+    from .pins import PinSpec
+
     job = load_job(path)
+    job_dir = os.path.dirname(os.path.abspath(path))
     o = job.get("options", {})
     kw = {k: o[k] for k in ("size", "frames", "static_frames", "seed", "quality") if k in o}
     if "cache_dir" in job:
@@ -54,6 +57,8 @@ def run_job(path: str, quiet: bool = False) -> dict:
                     g = load_garment(gd["path"], units=gd.get("units", "auto"), up=gd.get("up", "y"),
                                      layer=gd.get("layer", gi), material=gd.get("material", "cotton"))
                     g.materials = dict(gd.get("materials", {}))
+                    g.pins = [PinSpec.from_json(pd, job_dir, f"outfits[{oi}].garments[{gi}].pins[{k}]")
+                              for k, pd in enumerate(gd.get("pins", []))]
                     gs.append(g)
                 res = dress(gs, ch, opts)
                 outputs = write_outputs(res, out_dir, formats=tuple(o.get("formats", ("obj", "glb"))),

@@ -1,4 +1,4 @@
-"""On-disk stage cache and per-stage bookkeeping (timings, hits, progress).
+"""On-disk stage cache and per-stage bookkeeping (timings, hits; progress events via sdk.progress).
 
 A stage result is stored under ``<cache_dir>/<stage>/<key>.npz`` where the key hashes the
 stage's inputs and options (:func:`sdk.results.hash_arrays`), so a garment's correspondence and
@@ -7,11 +7,11 @@ fit are computed once for every character, and a character's once for every garm
 from __future__ import annotations
 
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 
 from .errors import ModelFileError
+from .progress import Progress
 from .results import load_result, result_path, save_result
 
 
@@ -28,26 +28,6 @@ class StageLog:
     keys: dict = field(default_factory=dict)
     fallbacks: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
-
-
-class Progress:
-    """Minimal progress reporting on stderr; ``quiet`` for plugins and tests."""
-
-    def __init__(self, quiet: bool = False, stream=None):
-        self.quiet = quiet
-        self.stream = stream or sys.stderr
-
-    def stage(self, name: str, status: str) -> None:
-        if not self.quiet:
-            print(f"[luiviton] {name:<18s} {status}", file=self.stream, flush=True)
-
-    def bar(self, name: str, done: int, total: int) -> None:
-        if self.quiet or total <= 0:
-            return
-        n = int(30 * done / total)
-        end = "\n" if done >= total else "\r"
-        print(f"[luiviton] {name:<18s} [{'#' * n}{'.' * (30 - n)}] {done}/{total}", end=end,
-              file=self.stream, flush=True)
 
 
 class StageCache:
@@ -94,5 +74,5 @@ class StageCache:
                 res.save(p)
             else:
                 save_result(res, p, key=key)
-        self.progress.stage(stage, f"done in {self.log.timings_s[stage]:.1f} s")
+        self.progress.stage(stage, "done", self.log.timings_s[stage])
         return res

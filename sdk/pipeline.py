@@ -17,10 +17,19 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import __version__
-from .cache import Progress, StageCache, StageLog, default_cache_dir
+from .cache import StageCache, StageLog, default_cache_dir
 from .errors import OptionsError
 from .io import Character, Garment
 from .results import hash_arrays
+
+
+def frame_limits(name: str) -> tuple[int, int]:
+    """[min, max] of ``frames`` / ``static_frames``: the job schema's, so the API, the CLI and
+    job files accept the same values."""
+    from .schemas import load_schema
+
+    p = load_schema("job.schema.json")["$defs"]["options"]["properties"][name]
+    return int(p["minimum"]), int(p["maximum"])
 
 
 @dataclass
@@ -49,16 +58,28 @@ class DressOptions:
     correspondence: str = "auto"
 
     def validate(self) -> "DressOptions":
-        if not isinstance(self.frames, int) or self.frames < 2:
-            raise OptionsError(f"options.frames: must be an integer >= 2, got {self.frames!r}")
-        if not isinstance(self.static_frames, int) or self.static_frames < 0:
-            raise OptionsError(f"options.static_frames: must be an integer >= 0, got {self.static_frames!r}")
+        for name in ("frames", "static_frames"):
+            lo, hi = frame_limits(name)
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+                raise OptionsError(f"options.{name}: must be an integer in [{lo}, {hi}], got {v!r}")
         if not isinstance(self.character_frames, int) or not 0 <= self.character_frames <= self.frames + self.static_frames:
             raise OptionsError("options.character_frames: must be an integer in [0, frames + static_frames]")
         if self.correspondence not in ("auto", "nearest"):
             raise OptionsError(f"options.correspondence: must be 'auto' or 'nearest', got {self.correspondence!r}")
         if self.quality not in ("draft", "standard", "high"):
             raise OptionsError(f"options.quality: must be draft, standard or high, got {self.quality!r}")
+        if isinstance(self.material, str):
+            from .schemas import load_schema
+
+            known = load_schema("materials.json")["materials"]   # the names only: no solver import
+            if self.material not in known:
+                raise OptionsError(f"options.material: unknown material '{self.material}'; known presets: "
+                                   f"{', '.join(sorted(known))}")
+        elif self.material is not None:
+            from .solve.cloth.materials import resolve_material
+
+            resolve_material(self.material, "options.material")
         s = self.size
         if s is not None and not (isinstance(s, str) and s == "auto"):
             a = np.asarray(s, dtype=float) if not isinstance(s, str) else None
@@ -117,19 +138,25 @@ def combine_garments(garments: list) -> dict:
 
 
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
-               memory: dict | None = None, resize_from=None) -> DressResult:
+               memory: dict | None = None, resize_from=None, progress=None) -> DressResult:
     """Run (or load from the cache) every stage; see the module docstring.
 
     memory: stage results of an earlier run in this process ((stage, key) -> result), so a
     resize reuses them even without a disk cache.
     resize_from: (cloth key, ClothResult) of an earlier drape of the same pair: the cloth stage
     then re-settles that drape at the new size instead of re-running the transition.
+    progress: a callback taking event dicts, or a :class:`sdk.progress.Progress` (see there).
     """
     from . import stages
+    from .progress import as_progress
 
     opts = options.validate()
+    if opts.correspondence == "auto":
+        from .models import check_models
+
+        check_models()   # a corrupted or mismatching model file fails here, before any stage
     log = StageLog()
-    prog = Progress(opts.quiet)
+    prog = as_progress(progress, opts.quiet)
     cache = StageCache(opts.cache_dir, log, prog, memory)
     if body is None:
         from .body import load_default_body
@@ -137,6 +164,9 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
         body = load_default_body()
     t_all = time.perf_counter()
     outfit = combine_garments(garments)
+    # resolved before any stage runs, so a bad pin fails fast; part of the cloth key when given
+    user_pins = stages.outfit_user_pins(outfit, garments)
+    user_pins = user_pins if sum(map(len, user_pins)) else ()
 
     gkey = hash_arrays(outfit["vertices"], outfit["faces"], stages.garment_model_id(opts.correspondence))
     gcorr = cache.run("garment_corr", gkey, stages.GarmentCorrespondence,
@@ -167,7 +197,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
         character, lambda: cache.run("character_sdf", sdf_key, stages.CharacterSDF,
                                      lambda: stages.CharacterSDF.build(character))))
     materials = [g.material if opts.material is None else opts.material for g in garments]
-    clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
+    clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"], *user_pins,
                         {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
@@ -216,10 +246,12 @@ def _as_garments(garments) -> list:
     return out
 
 
-def dress(garments, character, options: DressOptions | None = None, body=None) -> DressResult:
+def dress(garments, character, options: DressOptions | None = None, body=None, progress=None) -> DressResult:
     """Dress one garment or a layered outfit (list, inner first) onto a posed character.
 
     garments: path(s) or :class:`sdk.io.Garment`; character: path or :class:`sdk.io.Character`.
+    progress: None (lines on stderr unless ``options.quiet``) or a callback that receives one
+    event dict per stage change and cloth frame (``schemas/progress_event.schema.json``).
     The result keeps each garment's vertex count, order, faces and UVs; only positions change.
     """
     from .io import load_character
@@ -228,19 +260,21 @@ def dress(garments, character, options: DressOptions | None = None, body=None) -
     ch = load_character(character) if isinstance(character, (str, os.PathLike)) else character
     if not isinstance(ch, Character):
         raise OptionsError(f"character: expected a path or an sdk.io.Character, got {type(ch).__name__}")
-    return run_stages(gs, ch, options or DressOptions(), body=body)
+    return run_stages(gs, ch, options or DressOptions(), body=body, progress=progress)
 
 
-def resize(result: DressResult, size, options: DressOptions | None = None, full: bool = False) -> DressResult:
+def resize(result: DressResult, size, options: DressOptions | None = None, full: bool = False,
+           progress=None) -> DressResult:
     """Re-dress ``result`` with a new garment size: only the cloth stage runs again.
 
     size: a factor (1.05 = 5 % larger rest shape), [sx, sy, sz], or "auto" (from the fitted s).
     By default the previous drape is re-settled at the new size on the character (seconds);
     ``full=True`` re-runs the whole transition with the new rest shape instead.
+    progress: as for :func:`dress`.
     """
     from dataclasses import replace
 
     opts = replace(options or result.state["options"], size=size)
     warm = None if full else (result.state["cloth_key"], result.state["cloth"])
     return run_stages(result.garments, result.character, opts, body=result.state["body"],
-                      memory=result.state["memory"], resize_from=warm)
+                      memory=result.state["memory"], resize_from=warm, progress=progress)

@@ -11,9 +11,7 @@ from .correspond.baseline import character_nearest_proxy, garment_nearest_proxy
 from .solve.register import ProxyDFit, ProxyFit, fit_inside_garment, fit_to_character  # noqa: F401
 from .solve.cloth import ClothResult  # noqa: F401
 
-MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
-GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
-BODY_MODEL = os.path.join(MODELS, "body_corr.onnx")
+from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 
 def _file_id(path: str) -> str:
@@ -28,11 +26,11 @@ def _file_id(path: str) -> str:
 
 
 def garment_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(GARMENT_MODEL)
+    return "nearest" if method == "nearest" else _file_id(model_path("garment_corr"))
 
 
 def body_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(BODY_MODEL)
+    return "nearest" if method == "nearest" else _file_id(model_path("body_corr"))
 
 
 @dataclass
@@ -110,7 +108,7 @@ class CharacterColliders:
 
 def garment_correspondence(vertices, faces, body, method: str = "auto") -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
-    if method == "auto" and os.path.exists(GARMENT_MODEL):
+    if method == "auto" and os.path.exists(model_path("garment_corr")):
         from .correspond.garment_to_proxy import garment_to_proxy
 
         gc = garment_to_proxy(vertices, faces, body)
@@ -140,7 +138,7 @@ def check_upright(vertices) -> None:
 
 def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
     check_upright(vertices)
-    if method == "auto" and os.path.exists(BODY_MODEL):
+    if method == "auto" and os.path.exists(model_path("body_corr")):
         from .correspond.body_to_proxy import body_to_proxy
 
         bc = body_to_proxy(vertices, faces, body)
@@ -239,6 +237,53 @@ def outfit_waistbands(outfit: dict, garments: list, corr: GarmentCorrespondence 
     return np.concatenate(out)
 
 
+def outfit_user_pins(outfit: dict, garments: list) -> tuple[np.ndarray, np.ndarray]:
+    """(attach ids, fix ids) of the garments' user pins (:mod:`sdk.pins`), outfit numbering."""
+    from .pins import pin_vertices
+
+    att, fix = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for g, o in zip(garments, outfit["offsets"][:-1]):
+        a, f = pin_vertices(g)
+        att.append(o + a)
+        fix.append(o + f)
+    return np.concatenate(att), np.concatenate(fix)
+
+
+def riding_targets(x0: np.ndarray, seq) -> np.ndarray:
+    """(T,K,3) targets of points ``x0`` (K,3) that ride on the sequence's body: the proxy surface
+    point each starts nearest to (same face and barycentrics every frame) plus its initial
+    offset, as the solver's attached pins do."""
+    from .geometry import SurfaceIndex
+
+    _, q, face, bary = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0)
+    corners = np.asarray(seq.faces)[face]                                   # (K,3)
+    on_body = np.einsum("tkcd,kc->tkd", np.asarray(seq.vertices)[:, corners], bary)
+    return on_body + (x0 - q)[None]
+
+
+def cloth_pins(outfit: dict, garments: list, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0):
+    """One solver :class:`Pins` for the waistbands and the user's pins (None when there are none).
+
+    Attached pins (waistbands, ``attach``) ride on the body; ``fix`` pins hold their start
+    position. With only attached pins the solver binds them itself (at ``start_frame``); a
+    mix of both is given as per-frame targets (attached ones bound where they start).
+    All share the waistband's soft-but-stiff compliance (the pins reach their targets within
+    micrometres at the solver's substep), so they can start after a box mesh's sewing frames.
+    """
+    from .solve.cloth import Pins
+
+    att, fix = outfit_user_pins(outfit, garments)
+    att = np.union1d(np.setdiff1d(waist, fix), att)
+    if not len(att) and not len(fix):
+        return None
+    if not len(fix):
+        return Pins(att, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
+    idx = np.concatenate([att, fix])
+    targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
+                              np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)
+    return Pins(idx, targets=targets, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
+
+
 def sewing_pose(body, params: dict) -> dict:
     """The fitted inside-garment pose with both upper arms raised to horizontal.
 
@@ -277,7 +322,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     triangles and SEW_FRAMES static frames on the fitted proxy first, so their seams close
     around the body before it starts to move.
     """
-    from .solve.cloth import ClothOptions, Pins, simulate
+    from .solve.cloth import ClothOptions, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence, make_transition
 
@@ -305,10 +350,8 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
     # on a slim character slides down the legs
     waist = outfit_waistbands(outfit, garments, gcorr, body)
-    pins = None
-    if len(waist):
-        pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
-                    start_frame=SEW_FRAMES if repair.rest_triangles is not None else 0)
+    pins = cloth_pins(outfit, garments, waist, seq, outfit["vertices"],
+                      SEW_FRAMES if repair.rest_triangles is not None else 0)
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins)
@@ -328,7 +371,7 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
-    from .solve.cloth import ClothOptions, Pins, simulate
+    from .solve.cloth import ClothOptions, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence
 
@@ -345,7 +388,7 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,
-                   pins=Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE) if len(waist) else None)
+                   pins=cloth_pins(outfit, garments, waist, seq, prev.vertices))
     res.info["resized_from_previous_drape"] = True
     res.info["waistband_vertices"] = int(len(waist))
     return res

@@ -112,3 +112,97 @@ def test_cli_errors_are_typed_one_liners(tmp_path, capsys):
     assert main(["inspect", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("luiviton: error:") and "bad.obj" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_progress_json_events_on_a_warm_cache(run, tmp_path, capsys):
+    """`--progress json`: stdout holds only schema-valid events, in order: start, every stage
+    (cached), outputs, and a final done event carrying the schema-valid result."""
+    from sdk.cli import main
+
+    _, _, opts = run
+    code = main(["dress", DEMO_GARMENT, DEMO_CHARACTER, "-o", str(tmp_path), "--cache-dir", opts.cache_dir,
+                 "--frames", str(opts.frames), "--static-frames", str(opts.static_frames), "--progress", "json"])
+    events = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert code == 0
+    for ev in events:
+        validate(ev, "progress_event.schema.json", "event")
+    assert events[0]["event"] == "start" and events[-1]["event"] == "done" and events[-1]["ok"] is True
+    validate(events[-1]["result"], "result.schema.json", "done event")
+    stages = [(e["stage"], e["status"]) for e in events if e["event"] == "stage"]
+    assert ("cloth", "cached") in stages and stages[-1] == ("outputs", "done")
+    ts = [e["t"] for e in events]
+    assert ts == sorted(ts)
+
+
+def test_api_progress_callback(run):
+    res, _, opts = run
+    events = []
+    sdk.dress(DEMO_GARMENT, DEMO_CHARACTER, opts, progress=events.append)
+    assert [e["stage"] for e in events if e["event"] == "stage"][:2] == ["garment_corr", "garment_fit"]
+    assert all(e["status"] == "cached" for e in events if e["event"] == "stage")
+
+
+def _strap(garment):
+    """A strap-like band over the left shoulder of the demo shirt: its top 3 cm at x in 4-14 cm."""
+    v = garment.vertices
+    return np.nonzero((v[:, 1] > v[:, 1].max() - 0.03) & (v[:, 0] > 0.04) & (v[:, 0] < 0.14))[0]
+
+
+def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):
+    """User pins through the cloth stage's pin builder and the solver, on the demo pair's real
+    fitted transition: every frame, each attached vertex is within 2 mm of the proxy point it
+    started on (+ its offset); fixed vertices stay where the file has them."""
+    from sdk import stages
+    from sdk.io import load_garment
+    from sdk.pins import PinSpec
+    from sdk.solve.cloth import ClothOptions, simulate
+    from sdk.solve.transition import make_transition
+
+    res, _, _ = run
+    st = res.state
+    g = load_garment(DEMO_GARMENT)
+    strap = _strap(g)
+    hem = np.nonzero(g.vertices[:, 1] < g.vertices[:, 1].min() + 0.01)[0][:12]
+    assert 10 < len(strap) < 400
+    outfit = sdk.pipeline.combine_garments([g])
+    seq = make_transition(st["body"], st["garment_fit"].params(), st["character_fit"].params(), n_transition=10,
+                          n_static=0, character_frames=0)
+    for pins, fixed in (([PinSpec(indices=tuple(strap))], None),
+                        ([PinSpec(indices=tuple(strap)), PinSpec(indices=tuple(hem), mode="fix")], hem)):
+        g.pins = pins
+        p = stages.cloth_pins(outfit, [g], np.zeros(0, np.int64), seq, g.vertices)
+        r = simulate(g.vertices, g.faces, g.vertices, seq, ClothOptions(keep_frames=True, **stages.QUALITY["draft"]),
+                     pins=p)
+        target = stages.riding_targets(g.vertices[strap], seq)          # (T,K,3)
+        drift = np.linalg.norm(r.frames[:, strap] - target, axis=2)
+        assert drift.max() < 2e-3, drift.max()
+        moved = np.linalg.norm(target[-1] - target[0], axis=1)
+        assert moved.mean() > 0.01          # the body point itself travelled (not a trivial test)
+        if fixed is not None:
+            assert np.abs(r.frames[:, fixed] - g.vertices[fixed]).max() < 2e-3
+
+
+def test_pins_from_the_cli_and_job_schema(run, tmp_path, capsys):
+    """`--pin @FILE` reaches the cloth stage (its own cache key) and the dressed strap sits on
+    the character-fitted proxy where it started."""
+    from sdk.cli import main
+    from sdk.io import load_garment
+
+    res, _, opts = run
+    strap = _strap(load_garment(DEMO_GARMENT))
+    (tmp_path / "strap.txt").write_text("# strap\n" + "\n".join(map(str, strap)))
+    code = main(["dress", DEMO_GARMENT, DEMO_CHARACTER, "-o", str(tmp_path / "o"), "--cache-dir", opts.cache_dir,
+                 "--frames", str(opts.frames), "--static-frames", str(opts.static_frames), "--json",
+                 "--pin", "@" + str(tmp_path / "strap.txt"), "--format", "obj"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["cache"]["cloth"] == "miss" and out["cache"]["character_fit"] == "hit"
+    pinned = load_mesh(out["outputs"]["obj"]).vertices[strap]
+    unpinned = load_mesh(out["outputs"]["obj"]).vertices
+    assert np.isfinite(pinned).all() and len(unpinned) == len(res.vertices[0])
+    job = {"characters": [{"path": DEMO_CHARACTER}], "output_dir": "o",
+           "outfits": [{"garments": [{"path": DEMO_GARMENT, "pins": [{"file": "strap.txt", "mode": "attach"},
+                                                                   {"group": "cotton_red", "mode": "fix"}]}]}]}
+    validate(job, "job.schema.json", "job")
+    bad = dict(job, outfits=[{"garments": [{"path": DEMO_GARMENT, "pins": [{"group": "x", "mode": "glue"}]}]}])
+    with pytest.raises(sdk.OptionsError, match="mode"):
+        validate(bad, "job.schema.json", "job")

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
 from ..geometry import SurfaceIndex
+from ..models import OnnxSession
 from ..render import Renderer, fit_rig
 from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
@@ -98,25 +99,15 @@ class BodyCorrespondence:
         return load_result(cls, path)
 
 
-class BodyCorrModel:
-    """onnxruntime session of body_corr.onnx (create once, reuse for many characters)."""
+class BodyCorrModel(OnnxSession):
+    """onnxruntime session of body_corr.onnx (create once, reuse for many characters); file,
+    checksum and runtime set-up: :class:`sdk.models.OnnxSession`."""
+
+    name = "body_corr"
 
     def __init__(self, path: str | None = None, threads: int = 1):
-        import onnxruntime as ort
-
-        self.path = path or DEFAULT_MODEL_PATH
-        if not os.path.isfile(self.path):
-            raise ModelFileError(f"{self.path}: body correspondence model not found (export it with "
-                                 "export/export_body_corr.py)")
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(self.path, so, providers=["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own exception types
-            raise ModelFileError(f"{self.path}: not a loadable ONNX model ({e})") from e
-        with open(self.path, "rb") as fh:
-            self.hash = hash_arrays(np.frombuffer(fh.read(), np.uint8))
+        super().__init__(path, threads)
+        self.hash = self.sha256[:20]   # the id stored in results (as before: 20 hex digits)
 
     def __call__(self, x: np.ndarray, batch: int = 8):
         """x (n,8,H,W) f32 -> coord (n,3,H,W), side (n,1,H,W), part (n,25,H,W)."""

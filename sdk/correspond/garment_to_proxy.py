@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import InvalidMeshError, ModelFileError
 from ..geometry import SurfaceIndex
+from ..models import OnnxSession, model_path
 from ..results import load_result, save_result
 from .features import input_features, normalize_positions
 from .operators import OperatorOptions, SpectralOperators, compute_operators
@@ -99,45 +100,37 @@ class GarmentCorrespondence:
         return load_result(cls, path)
 
 
-class GarmentCorrModel:
-    """A loaded garment_corr.onnx session plus the configuration stored in its metadata."""
+class GarmentCorrModel(OnnxSession):
+    """A garment_corr.onnx session plus the configuration stored in its metadata
+    (file, checksum and runtime set-up: :class:`sdk.models.OnnxSession`)."""
 
-    def __init__(self, path: str | os.PathLike, threads: int | None = None):
-        import onnxruntime as ort
+    name = "garment_corr"
 
-        path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"{path}: garment correspondence model not found "
-                                 "(export it with export/export_garment_corr.py)")
-        so = ort.SessionOptions()
-        if threads:
-            so.intra_op_num_threads = int(threads)
+    def __init__(self, path: str | os.PathLike | None = None, threads: int | None = None):
+        super().__init__(path, threads)
+        path = Path(self.path)
         try:
-            self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own exception types
-            raise ModelFileError(f"{path}: not a loadable ONNX model ({type(e).__name__}: {e})") from None
-        meta = self.session.get_modelmeta().custom_metadata_map
-        try:
-            self.config = json.loads(meta["luiviton_config"])
+            self.config = json.loads(self.metadata["luiviton_config"])
         except (KeyError, ValueError):
             raise ModelFileError(f"{path}: ONNX file lacks the luiviton_config metadata") from None
-        names = [i.name for i in self.session.get_inputs()]
-        if tuple(names) != INPUT_NAMES:
-            raise ModelFileError(f"{path}: unexpected model inputs {names}, expected {list(INPUT_NAMES)}")
-        self.has_facing = "facing_logit" in [o.name for o in self.session.get_outputs()]
+        self.has_facing = "facing_logit" in self.output_names
         self.path = path
         self.k_eig = int(self.config["k_eig"])
         self.n_neighbors = int(self.config["n_neighbors"])
 
+    @staticmethod
+    def feeds(features: np.ndarray, ops: SpectralOperators) -> dict:
+        """The model's input dict for per-vertex ``features`` (N,6) and a mesh's operators."""
+        return dict(features=features.astype(np.float32), mass=ops.mass.astype(np.float32),
+                    evals=ops.evals.astype(np.float32), evecs=ops.evecs.astype(np.float32),
+                    grad_idx=ops.grad_idx.astype(np.int64), grad_wx=ops.grad_wx.astype(np.float32),
+                    grad_wy=ops.grad_wy.astype(np.float32))
+
     def run(self, features: np.ndarray, ops: SpectralOperators):
         """features (N,6) f32 -> canonical (N,3) f64 m, part logits (N,P) f64, facing logit
         (float, > 0 = looks turned away; None if the model has no facing head)."""
-        feeds = dict(features=features.astype(np.float32), mass=ops.mass.astype(np.float32),
-                     evals=ops.evals.astype(np.float32), evecs=ops.evecs.astype(np.float32),
-                     grad_idx=ops.grad_idx.astype(np.int64), grad_wx=ops.grad_wx.astype(np.float32),
-                     grad_wy=ops.grad_wy.astype(np.float32))
         names = ["canonical", "part_logits"] + (["facing_logit"] if self.has_facing else [])
-        out = self.session.run(names, feeds)
+        out = self.session.run(names, self.feeds(features, ops))
         facing = float(out[2][0]) if self.has_facing else None
         return out[0].astype(np.float64), out[1].astype(np.float64), facing
 
@@ -148,7 +141,7 @@ _INDEX: dict[int, SurfaceIndex] = {}
 
 def load_model(path: str | os.PathLike | None = None, threads: int | None = None) -> GarmentCorrModel:
     """Cached model session (one per path and thread count)."""
-    p = Path(path) if path is not None else DEFAULT_MODEL_PATH
+    p = Path(path) if path is not None else Path(model_path("garment_corr"))
     key = (str(p.resolve()), threads)
     if key not in _MODELS:
         _MODELS[key] = GarmentCorrModel(p, threads)

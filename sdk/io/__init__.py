@@ -161,6 +161,7 @@ class Garment:
     piece (N,) int: face group when the file has groups, else connected component.
     layer (N,) int: 0 = innermost; set by the caller for multi-garment outfits.
     materials: piece name -> material preset name (missing pieces use ``material``).
+    pins: :class:`sdk.pins.PinSpec` list (vertices attached to the body or fixed in place).
     """
 
     mesh: Mesh
@@ -169,6 +170,7 @@ class Garment:
     layer: np.ndarray
     material: str = "cotton"
     materials: dict = field(default_factory=dict)
+    pins: list = field(default_factory=list)
 
     @property
     def vertices(self) -> np.ndarray:
