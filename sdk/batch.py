@@ -29,8 +29,9 @@ def load_job(path: str) -> dict:
     return job
 
 
-def run_job(path: str, quiet: bool = False) -> dict:
-    """Run every (outfit, character) pair; a failing pair is reported, never fatal."""
+def run_job(path: str, quiet: bool = False, progress=None) -> dict:
+    """Run every (outfit, character) pair; a failing pair is reported, never fatal.
+    progress: as for :func:`sdk.dress` (one callback for all pairs)."""
     from .io import load_character, load_garment
     from .outputs import write_outputs
     from .pipeline import DressOptions, dress
@@ -60,7 +61,7 @@ def run_job(path: str, quiet: bool = False) -> dict:
                     g.pins = [PinSpec.from_json(pd, job_dir, f"outfits[{oi}].garments[{gi}].pins[{k}]")
                               for k, pd in enumerate(gd.get("pins", []))]
                     gs.append(g)
-                res = dress(gs, ch, opts)
+                res = dress(gs, ch, opts, progress=progress)
                 outputs = write_outputs(res, out_dir, formats=tuple(o.get("formats", ("obj", "glb"))),
                                         rigged=o.get("rigged", True), preview=o.get("preview", True))
                 results.append(res.manifest(outputs))

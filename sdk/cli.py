@@ -80,7 +80,9 @@ def _dress_options(args, **over):
 
     kw = dict(size=_size_arg(args), material=args.material, quiet=True,
               frames=args.frames, static_frames=args.static_frames, quality=args.quality,
-              correspondence=args.correspondence)
+              correspondence=args.correspondence,
+              # not a CLI option: short runs collide with the character in all the frames they have
+              character_frames=max(0, min(DressOptions.character_frames, args.frames + args.static_frames)))
     if args.cache_dir is not None:
         kw["cache_dir"] = None if args.cache_dir == "" else args.cache_dir
     kw.update(over)
@@ -166,9 +168,13 @@ def _demo(args, progress) -> dict:
 
 
 def _batch(args, progress) -> dict:
-    from .batch import run_job
+    from .batch import load_job, run_job
+    from .io.paths import check_output_dir
 
-    return run_job(args.job, quiet=args.progress == "none")
+    job = load_job(args.job)            # schema errors name the field, before any pair runs
+    check_output_dir(job["output_dir"], f"{args.job}: output_dir")
+
+    return run_job(args.job, quiet=True, progress=progress)
 
 
 def _models(args, progress) -> dict:

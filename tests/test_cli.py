@@ -13,6 +13,16 @@ from sdk.schemas import validate
 FAST_FAIL_S = 2.0
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _warm_imports():
+    """The budget is the CLI's own work: Python's imports (NumPy, SciPy, jsonschema) take 1-3 s
+    on a loaded 2-core machine whatever the CLI does, so they are paid here first."""
+    import sdk.io  # noqa: F401
+    import sdk.pipeline  # noqa: F401
+
+    import jsonschema  # noqa: F401
+
+
 def _run(argv, capsys):
     t0 = time.perf_counter()
     code = main(argv)
@@ -42,6 +52,7 @@ def _bad_cases(tmp):
         (["dress", *base, "-o", out, "--frames", "many"], "--frames"),
         (["dress", *base, "-o", out, "--frames", "1"], "--frames"),
         (["dress", *base, "-o", out, "--static-frames", "-1"], "--static-frames"),
+        (["dress", *base, "-o", out, "--frames", "2", "--static-frames", "0", "--material", "x"], "--material"),
         (["dress", *base, "-o", out, "--size", "0"], "--size"),
         (["dress", *base, "-o", out, "--size", "nan"], "--size"),
         (["dress", *base, "-o", out, "--size", "40"], "--size"),
@@ -68,10 +79,8 @@ def _bad_cases(tmp):
 
 def test_bad_options_fail_fast_with_one_line(tmp_path, capsys):
     """Every case: exit 2 within 2 s, one stderr line that names the option, nothing written.
-    (Measured in process, modules imported: on a loaded 2-core machine Python's own start and
-    NumPy/SciPy imports take 1-3 s whatever the CLI does.)"""
+    (Measured in process after the imports, see _warm_imports.)"""
     import sdk.io
-    import sdk.pipeline  # noqa: F401
 
     # pins are resolved on the loaded garment: those cases may also spend the (pure-Python)
     # OBJ parse, measured here in the same run
@@ -144,3 +153,17 @@ def test_summary_is_aligned_text_with_units():
     assert "0.10 %" in text and "2.80 %" in text and "4.60e-05" in text
     stage_lines = [ln for ln in text.splitlines() if ln.endswith(" s") or "s  (" in ln]
     assert len({ln.index(" s") for ln in stage_lines}) == 1   # the seconds column is aligned
+
+
+def test_bad_job_files_fail_fast(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    base = {"characters": [{"path": DEMO_CHARACTER}], "outfits": [{"garments": [{"path": DEMO_GARMENT}]}]}
+    cases = [(dict(base, output_dir="o", options={"frames": 10000000}), "options.frames"),
+             (dict(base, output_dir="afile"), "output_dir"),
+             (dict(base, output_dir="o", outfits=[{"garments": [{"path": DEMO_GARMENT, "pins": [{"mode": "fix"}]}]}]),
+              "pins[0]")]
+    for job, needle in cases:
+        p = tmp_path / "job.json"
+        p.write_text(json.dumps(job))
+        code, _, err, dt = _run(["batch", str(p)], capsys)
+        assert code == 2 and needle in err and len(err.strip().splitlines()) == 1 and dt < FAST_FAIL_S, (job, err)

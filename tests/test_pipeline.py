@@ -143,9 +143,9 @@ def test_api_progress_callback(run):
 
 
 def _strap(garment):
-    """A strap-like band over the left shoulder of the demo shirt: its top 3 cm at x in 4-14 cm."""
+    """A strap-like band over the left shoulder of the demo shirt: its top 4 cm at x in 10-20 cm."""
     v = garment.vertices
-    return np.nonzero((v[:, 1] > v[:, 1].max() - 0.03) & (v[:, 0] > 0.04) & (v[:, 0] < 0.14))[0]
+    return np.nonzero((v[:, 1] > v[:, 1].max() - 0.04) & (v[:, 0] > 0.10) & (v[:, 0] < 0.20))[0]
 
 
 def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):

@@ -70,8 +70,9 @@ def _character_parts(obj):
 
 
 def _select_only(objs):
-    for o in bpy.context.view_layer.objects:
-        o.select_set(False)
+    for o in list(bpy.context.view_layer.objects):
+        if o is not None:
+            o.select_set(False)
     for o in objs:
         o.select_set(True)
 
@@ -228,6 +229,8 @@ class _RunBase:
         if text is None:
             return
         context.scene.luiviton.status = text
+        if bpy.app.background:
+            print(text, flush=True)   # scripts and CI logs see the progress too
         if ev.get("event") == "frames":
             context.window_manager.progress_update(int(100 * ev["fraction"]))
         if context.workspace is not None and not bpy.app.background:
@@ -317,6 +320,7 @@ class LUIVITON_OT_resize(_RunBase, bpy.types.Operator):
         dressed = import_result(context, glb, self._garments, self._arm, self._inputs)
         for o in old:
             bpy.data.objects.remove(o, do_unlink=True)
+        context.view_layer.update()
         for o in dressed:
             o[KEY + "_size"] = context.scene.luiviton.size
         _select_only(dressed)

@@ -16,8 +16,18 @@ import bpy
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, "..", "..", ".."))
-sys.path.insert(0, os.path.join(HERE, ".."))
-from build_zip import build  # noqa: E402
+
+def _build_zip_module():
+    # by file, not sys.path: the add-on must come from the installed zip, not the source folder
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("luiviton_build_zip", os.path.join(HERE, "..", "build_zip.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+build = _build_zip_module().build
 
 cli, out_json = sys.argv[1], sys.argv[2]
 quality, frames, static, corr = sys.argv[3:7]
@@ -36,6 +46,11 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 zip_path = build(os.path.join(tempfile.mkdtemp(), "luiviton_blender.zip"))
 bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True)
 bpy.ops.preferences.addon_enable(module="luiviton_blender")
+import luiviton_blender  # noqa: E402
+
+seen["addon_file"] = luiviton_blender.__file__
+check(os.path.realpath(luiviton_blender.__file__).startswith(os.path.realpath(bpy.utils.user_resource("SCRIPTS"))),
+      "the add-on runs from its installed zip")
 prefs = bpy.context.preferences.addons["luiviton_blender"].preferences
 prefs.cli = cli
 
@@ -70,7 +85,23 @@ seen["vertex_groups"] = len(groups)
 check(len(groups) >= 10 and groups <= {b.name for b in arm.data.bones}, "vertex groups named after its bones")
 check(len(d.data.vertices) >= len(shirt.data.vertices), "all garment vertices (seams split, none lost)")
 check(len(d.data.materials) >= 1 and d.data.materials[0] is shirt.data.materials[0], "the garment's own material")
-seen["dress_z0"] = [round(v.co.z, 4) for v in d.data.vertices[:3]]
+
+
+def world_box(obj):
+    """World bounding box of the evaluated (deformed) mesh."""
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    pts = [ev.matrix_world @ v.co for v in ev.to_mesh().vertices]
+    lo = [min(p[i] for p in pts) for i in range(3)]
+    hi = [max(p[i] for p in pts) for i in range(3)]
+    ev.to_mesh_clear()
+    return lo, hi
+
+
+body = next(o for o in bpy.data.objects if o.type == "MESH" and o.parent is arm and "luiviton" not in o.keys())
+(dlo, dhi), (blo, bhi) = world_box(d), world_box(body)
+seen["dressed_box"], seen["character_box"] = [dlo, dhi], [blo, bhi]
+check(all(blo[i] - 0.1 <= dlo[i] and dhi[i] <= bhi[i] + 0.1 for i in range(3)),
+      "the dressed garment sits on the character (within its bounding box + 10 cm)")
 
 s.size = 1.1
 bpy.context.view_layer.objects.active = d
@@ -85,7 +116,6 @@ check(abs(e.get("luiviton_size", 0) - 1.1) < 1e-6 and e.parent is arm, "resized 
 check(any(m.type == "ARMATURE" and m.object is arm for m in e.modifiers), "resized object keeps its Armature modifier")
 
 # a bad option comes back as one error report, nothing imported
-s.frames = 1
 shirt.hide_set(False)
 for o in bpy.context.view_layer.objects:
     o.select_set(False)
