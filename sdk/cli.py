@@ -105,8 +105,7 @@ def preflight(args) -> dict:
     options, materials, sizes, frame counts, output folder / preview / cache folder writable,
     no output on an input file, inputs loadable, pins resolvable. Returns what the run needs."""
     from .io import load_character, load_garment
-    from .io.paths import (check_output_dir, check_output_file, output_stem, refuse_outputs_over_inputs,
-                           refuse_overwrite_input)
+    from .io.paths import check_not_input, check_output_file, check_results_not_inputs, check_writable_dir, output_stem
     from .pins import assign_pins
 
     opts = _dress_options(args)
@@ -123,16 +122,16 @@ def preflight(args) -> dict:
     resize_size = _size_arg(args)
     specs = _pin_specs(args)
     inputs = list(args.garments) + [args.character] + [s.file for s in specs if s.file]
-    check_output_dir(args.output, "--output")
+    check_writable_dir(args.output, "--output")
     if opts.cache_dir:
-        check_output_dir(opts.cache_dir, "--cache-dir" if args.cache_dir else "LUIVITON_CACHE")
+        check_writable_dir(opts.cache_dir, "--cache-dir" if args.cache_dir else "LUIVITON_CACHE")
     preview = args.preview or True
     if args.preview:
         check_output_file(args.preview, "--preview", (".png",))
-        refuse_overwrite_input(args.preview, inputs, "--preview")
+        check_not_input(args.preview, inputs, "--preview")
     names = [os.path.splitext(os.path.basename(g))[0] for g in args.garments]
     char_name = os.path.splitext(os.path.basename(args.character))[0]
-    refuse_outputs_over_inputs(args.output, output_stem(names, char_name), inputs, "--output")
+    check_results_not_inputs(args.output, output_stem(names, char_name), inputs, "--output")
     garments = [load_garment(g) for g in args.garments]
     character = load_character(args.character)
     assign_pins(specs, garments)
@@ -169,12 +168,21 @@ def _demo(args, progress) -> dict:
 
 def _batch(args, progress) -> dict:
     from .batch import load_job, run_job
-    from .io.paths import check_output_dir
+    from .io.paths import check_writable_dir
 
     job = load_job(args.job)            # schema errors name the field, before any pair runs
-    check_output_dir(job["output_dir"], f"{args.job}: output_dir")
+    check_writable_dir(job["output_dir"], f"{args.job}: output_dir")
 
     return run_job(args.job, quiet=True, progress=progress)
+
+
+def _cache(args, progress) -> dict:
+    from .cache import cache_usage, clear_cache, default_cache_dir
+
+    d = args.cache_dir or default_cache_dir()
+    if args.clear:
+        return {"cache_dir": d, "removed_files": clear_cache(d)}
+    return cache_usage(d)
 
 
 def _models(args, progress) -> dict:
@@ -271,6 +279,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="verify: compare the models in $LUIVITON_MODELS output by output with the shipped ones")
     q.add_argument("--json", action="store_true", help="print the report as JSON")
     q.set_defaults(func=_models)
+    q = sub.add_parser("cache", help="show the stage cache's size (entries, bytes per stage) or --clear it")
+    q.add_argument("--cache-dir", help="cache folder (default: $LUIVITON_CACHE or ~/.cache/luiviton)")
+    q.add_argument("--clear", action="store_true", help="delete every cache entry")
+    q.add_argument("--json", action="store_true", help="print the report as JSON")
+    q.set_defaults(func=_cache)
     return p
 
 
@@ -393,7 +406,7 @@ def main(argv=None) -> int:
     if args.cmd is None:
         parser.print_help()
         return 2
-    if args.cmd == "inspect" or args.cmd == "models":
+    if args.cmd in ("inspect", "models", "cache"):
         args.progress = "none"
     if hasattr(args, "meshes"):
         if len(args.meshes) < 2:

@@ -61,8 +61,13 @@ class PinSpec:
     @classmethod
     def from_json(cls, d: dict, base_dir: str | None = None, what: str = "pin") -> "PinSpec":
         d = dict(d)
-        if "file" in d and base_dir and not os.path.isabs(d["file"]):
-            d["file"] = os.path.join(base_dir, d["file"])
+        if "file" in d and base_dir:
+            from .io.paths import confined_path
+
+            p = confined_path(base_dir, d["file"])
+            if p is None:
+                raise OptionsError(f"{what}.file: {d['file']!r} must be a relative path inside {base_dir}")
+            d["file"] = p
         for k in ("indices", "color"):
             if k in d:
                 d[k] = tuple(d[k])

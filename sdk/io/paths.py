@@ -1,86 +1,88 @@
-"""Path safety for everything the SDK writes: output folders and files are checked before any
-heavy work runs, and an output never lands on an input file (compared by real path, so a
-symlink or ``a/../b`` spelling of an input is caught too).
+"""Path safety: files referenced by inputs stay inside their folder, labels become safe file
+names, outputs never replace an input, and unwritable targets are reported before any work.
 
-Every check raises :class:`OptionsError` whose message starts with the option or field that
-named the path (``--output``, ``outfits[0].name``...), so a CLI or plugin can show it as is.
+Every comparison is by real path (symlinks resolved), so a link to an input is the input.
 """
 from __future__ import annotations
 
 import os
+import re
 import tempfile
-from collections.abc import Iterable
 
 from ..errors import OptionsError
 
-__all__ = ["real", "refuse_overwrite_input", "refuse_outputs_over_inputs", "check_output_dir",
-           "check_output_file", "output_stem"]
+_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:")
+_MAX_LABEL = 100
 
 
-def real(path) -> str:
-    """Canonical absolute path (symlinks resolved, also of a not-yet-existing tail)."""
-    return os.path.realpath(os.path.abspath(os.fspath(path)))
+def confined_path(base_dir: str, rel: str) -> str | None:
+    """Real path of ``rel`` inside ``base_dir``, or None when it is absolute, has a URI scheme,
+    a NUL byte, or resolves (through ``..`` or symlinks) outside ``base_dir``.
 
-
-def refuse_overwrite_input(outputs, inputs: Iterable, option: str = "output") -> None:
-    """Raise OptionsError when any output path (a path, a list, or a {kind: path} dict) is, by
-    real path, one of ``inputs`` (paths of files the run reads)."""
-    outs = outputs.values() if isinstance(outputs, dict) else ([outputs] if isinstance(outputs, (str, os.PathLike))
-                                                               else outputs)
-    ins = {real(p): os.fspath(p) for p in inputs if p is not None}
-    for o in outs:
-        hit = ins.get(real(o))
-        if hit is not None:
-            raise OptionsError(f"{option}: {os.fspath(o)} would overwrite the input file {hit}; "
-                               "inputs are never modified")
-
-
-def _nearest_existing(path: str) -> str:
-    p = path
-    while not os.path.lexists(p):
-        parent = os.path.dirname(p)
-        if parent == p:
-            break
-        p = parent
-    return p
-
-
-def check_output_dir(path, option: str = "--output", create: bool = True) -> str:
-    """Make sure ``path`` is (or can become) a writable folder; returns its real path.
-
-    With ``create`` the folder is made (as the run would) and a probe file is written and
-    removed, which is the only test that also holds for root and read-only mounts.
+    Existence is not checked: callers report refused and unreadable paths alike, so an input
+    file cannot be used to probe which paths exist.
     """
-    p = real(path)
-    if os.path.exists(p) and not os.path.isdir(p):
-        raise OptionsError(f"{option}: {os.fspath(path)} exists and is not a folder")
-    anc = _nearest_existing(p)
-    if not os.path.isdir(anc):
-        raise OptionsError(f"{option}: {os.fspath(path)} cannot be created: {anc} is a file, not a folder")
-    if not create:
-        if not os.access(anc, os.W_OK | os.X_OK):
-            raise OptionsError(f"{option}: {os.fspath(path)} is not writable ({anc} is read-only to this user)")
-        return p
+    if not isinstance(rel, str) or not rel or "\x00" in rel or os.path.isabs(rel) or _SCHEME.match(rel) \
+            or rel.startswith(("\\", "~")):
+        return None
+    root = os.path.realpath(base_dir)
+    p = os.path.realpath(os.path.join(root, rel))
+    if p == root or os.path.commonpath([root, p]) != root:
+        return None
+    return p
+
+
+def safe_label(name: str, fallback: str) -> str:
+    """A label (outfit/character name) as one safe path component: letters, digits, ``.-_+``;
+    anything else becomes ``_``; no leading dot, never empty, at most 100 characters."""
+    s = "".join(c if c.isalnum() or c in "-_+." else "_" for c in str(name))
+    s = s.lstrip(".")[:_MAX_LABEL]
+    return s if s.strip("_") else fallback
+
+
+def is_same_file(a: str, b: str) -> bool:
+    """True when ``a`` and ``b`` name the same file (real paths; same inode when both exist)."""
+    ra, rb = os.path.realpath(a), os.path.realpath(b)
+    if ra == rb:
+        return True
     try:
-        os.makedirs(p, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".luiviton-probe-", dir=p)
+        return os.path.samefile(ra, rb)
+    except OSError:
+        return False
+
+
+def check_not_input(out_path: str, inputs, what: str = "output") -> None:
+    """Raise :class:`OptionsError` when ``out_path`` is (a link to) one of ``inputs``."""
+    for src in inputs:
+        if src and is_same_file(out_path, src):
+            raise OptionsError(f"{what}: {out_path} is the input file {src}; inputs are never overwritten")
+
+
+def check_writable_dir(path: str, what: str = "output") -> None:
+    """Raise :class:`OptionsError` unless ``path`` is (or can be created as) a writable folder.
+
+    Creates the folder; probes writability with a temporary file so ACLs and read-only mounts
+    are caught too, not only permission bits.
+    """
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise OptionsError(f"{what}: {path} exists and is not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-probe-", dir=path)
         os.close(fd)
-        os.unlink(probe)
+        os.unlink(tmp)
     except OSError as e:
-        raise OptionsError(f"{option}: {os.fspath(path)} is not a writable folder ({e.strerror or e})") from None
-    return p
+        raise OptionsError(f"{what}: cannot write to {path} ({e.strerror or type(e).__name__})") from None
 
 
-def check_output_file(path, option: str, suffixes: tuple[str, ...] = ()) -> str:
-    """An output file path: its folder creatable and writable, not an existing folder, one
-    of ``suffixes`` (lower-case, with the dot) when given. Returns its real path."""
-    p = real(path)
-    if suffixes and os.path.splitext(p)[1].lower() not in suffixes:
-        raise OptionsError(f"{option}: {os.fspath(path)} must end in {' or '.join(suffixes)}")
-    if os.path.isdir(p):
-        raise OptionsError(f"{option}: {os.fspath(path)} is a folder, expected a file path")
-    check_output_dir(os.path.dirname(p), option)
-    return p
+def check_output_file(path: str, what: str, suffixes: tuple[str, ...] = ()) -> None:
+    """An output file path: one of ``suffixes`` (lower-case, with the dot) when given, not a
+    folder, its folder creatable and writable (:func:`check_writable_dir`)."""
+    if suffixes and os.path.splitext(path)[1].lower() not in suffixes:
+        raise OptionsError(f"{what}: {path} must end in {' or '.join(suffixes)}")
+    if os.path.isdir(path):
+        raise OptionsError(f"{what}: {path} is a folder, expected a file path")
+    check_writable_dir(os.path.dirname(os.path.abspath(path)), what)
 
 
 def output_stem(garment_names: list, character_name: str) -> str:
@@ -89,14 +91,12 @@ def output_stem(garment_names: list, character_name: str) -> str:
     return f"{'+'.join(garment_names)}_on_{character_name}"
 
 
-def refuse_outputs_over_inputs(out_dir, stem: str, inputs: Iterable, option: str = "--output") -> None:
-    """Every result file is ``<out_dir>/<stem>.*``: refuse when one of those names is, by real
-    path, an input file (also through a symlink already there), whatever formats are asked for."""
-    d = real(out_dir)
-    ins = {real(p): os.fspath(p) for p in inputs if p is not None}
-    taken = [os.path.join(d, e) for e in (os.listdir(d) if os.path.isdir(d) else []) if e.startswith(stem + ".")]
-    for q in taken + [r for r in ins if os.path.dirname(r) == d and os.path.basename(r).startswith(stem + ".")]:
-        hit = ins.get(real(q))
-        if hit is not None:
-            raise OptionsError(f"{option}: results in {os.fspath(out_dir)} would overwrite the input file {hit} "
-                               f"(as {os.path.basename(q)}); inputs are never modified")
+def check_results_not_inputs(out_dir: str, stem: str, inputs, what: str = "output") -> None:
+    """Every result file is ``<out_dir>/<stem>.*``: refuse, before any work and whatever formats
+    are asked for, when such a name is an input file (also through a link already there)."""
+    d = os.path.realpath(out_dir)
+    names = set(os.listdir(d)) if os.path.isdir(d) else set()
+    names |= {os.path.basename(p) for p in inputs if p and os.path.dirname(os.path.realpath(p)) == d}
+    for n in sorted(names):
+        if n.startswith(stem + "."):
+            check_not_input(os.path.join(d, n), inputs, what)
