@@ -130,9 +130,9 @@ def onnx_header(path: str) -> dict:
                 sub = {n: x for n, _, x in _fields(v)}
                 opsets[sub.get(1, b"").decode() or "ai.onnx"] = sub.get(2)
     except (ValueError, IndexError, UnicodeError):
-        raise ModelFileError(f"{path}: not an ONNX model file (unreadable protobuf)") from None
+        raise ModelFileError(f"{path}: not a loadable ONNX model file (unreadable protobuf)") from None
     if ir is None or not opsets:
-        raise ModelFileError(f"{path}: not an ONNX model file (no IR version or opset)")
+        raise ModelFileError(f"{path}: not a loadable ONNX model file (no IR version or opset)")
     return {"ir_version": ir, "opset": opsets}
 
 
