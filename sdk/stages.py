@@ -251,33 +251,38 @@ def outfit_user_pins(outfit: dict, garments: list) -> tuple[np.ndarray, np.ndarr
 
 def riding_targets(x0: np.ndarray, seq) -> np.ndarray:
     """(T,K,3) targets of points ``x0`` (K,3) that ride on the sequence's body: the proxy surface
-    point each starts nearest to (same face and barycentrics every frame) plus its initial
-    offset, as the solver's attached pins do."""
+    point each starts nearest to (same face and barycentrics every frame), lifted by its initial
+    distance along that face's normal *as the face turns*, so a strap on a shoulder that rotates
+    stays on the outside of it (a fixed world offset would end up inside the body)."""
     from .geometry import SurfaceIndex
 
     _, q, face, bary = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0)
-    corners = np.asarray(seq.faces)[face]                                   # (K,3)
-    on_body = np.einsum("tkcd,kc->tkd", np.asarray(seq.vertices)[:, corners], bary)
-    return on_body + (x0 - q)[None]
+    tri = np.asarray(seq.vertices)[:, np.asarray(seq.faces)[face]]          # (T,K,3 corners,3)
+    on_body = np.einsum("tkcd,kc->tkd", tri, bary)
+    n = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
+    off = x0 - q
+    lift = np.einsum("kd,kd->k", off, n[0])                                  # signed distance along n
+    return on_body + lift[None, :, None] * n + (off - lift[:, None] * n[0])[None]
 
 
 def cloth_pins(outfit: dict, garments: list, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0):
     """One solver :class:`Pins` for the waistbands and the user's pins (None when there are none).
 
-    Attached pins (waistbands, ``attach``) ride on the body; ``fix`` pins hold their start
-    position. With only attached pins the solver binds them itself (at ``start_frame``); a
-    mix of both is given as per-frame targets (attached ones bound where they start).
-    All share the waistband's soft-but-stiff compliance (the pins reach their targets within
-    micrometres at the solver's substep), so they can start after a box mesh's sewing frames.
+    Without user pins the waistbands are attached by the solver itself (bound where they are at
+    ``start_frame``). With user pins every pin gets per-frame targets: attached ones (waistbands,
+    ``attach``) ride on the proxy by :func:`riding_targets` (bound where they start), ``fix``
+    ones hold their start position. All share the waistband's soft-but-stiff compliance (pins
+    reach their targets within micrometres at the solver's substep), so they can start after a
+    box mesh's sewing frames.
     """
     from .solve.cloth import Pins
 
     att, fix = outfit_user_pins(outfit, garments)
-    att = np.union1d(np.setdiff1d(waist, fix), att)
     if not len(att) and not len(fix):
-        return None
-    if not len(fix):
-        return Pins(att, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
+        return Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame) \
+            if len(waist) else None
+    att = np.union1d(np.setdiff1d(waist, fix), att)
     idx = np.concatenate([att, fix])
     targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
                               np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)

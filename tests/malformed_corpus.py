@@ -483,9 +483,10 @@ def _exercise(kind: str, d: str, entry):
         check_writable_dir(os.path.join(d, entry["dir"]))
         return []
     if kind == "cache_dir":
-        from sdk.cache import Progress, StageCache, StageLog
+        from sdk.cache import StageCache, StageLog
+        from sdk.progress import Progress
 
-        StageCache(os.path.join(d, entry["dir"]), StageLog(), Progress(quiet=True))
+        StageCache(os.path.join(d, entry["dir"]), StageLog(), Progress())
         return []
     if kind == "inspect":
         import contextlib

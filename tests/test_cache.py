@@ -19,7 +19,7 @@ class Toy:
 
 def _cache(d):
     log = C.StageLog()
-    return C.StageCache(str(d), log, C.Progress(quiet=True)), log
+    return C.StageCache(str(d), log, C.Progress()), log
 
 
 def _run(d, calls, value=1.0):

@@ -167,19 +167,23 @@ def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):
     outfit = sdk.pipeline.combine_garments([g])
     seq = make_transition(st["body"], st["garment_fit"].params(), st["character_fit"].params(), n_transition=10,
                           n_static=0, character_frames=0)
-    for pins, fixed in (([PinSpec(indices=tuple(strap))], None),
-                        ([PinSpec(indices=tuple(strap)), PinSpec(indices=tuple(hem), mode="fix")], hem)):
-        g.pins = pins
-        p = stages.cloth_pins(outfit, [g], np.zeros(0, np.int64), seq, g.vertices)
-        r = simulate(g.vertices, g.faces, g.vertices, seq, ClothOptions(keep_frames=True, **stages.QUALITY["draft"]),
-                     pins=p)
-        target = stages.riding_targets(g.vertices[strap], seq)          # (T,K,3)
-        drift = np.linalg.norm(r.frames[:, strap] - target, axis=2)
-        assert drift.max() < 2e-3, drift.max()
-        moved = np.linalg.norm(target[-1] - target[0], axis=1)
-        assert moved.mean() > 0.01          # the body point itself travelled (not a trivial test)
-        if fixed is not None:
-            assert np.abs(r.frames[:, fixed] - g.vertices[fixed]).max() < 2e-3
+    g.pins = [PinSpec(indices=tuple(strap)), PinSpec(indices=tuple(hem), mode="fix")]
+    p = stages.cloth_pins(outfit, [g], np.zeros(0, np.int64), seq, g.vertices)
+    r = simulate(g.vertices, g.faces, g.vertices, seq, ClothOptions(keep_frames=True, **stages.QUALITY["draft"]),
+                 pins=p)
+    target = stages.riding_targets(g.vertices[strap], seq)          # (T,K,3)
+    drift = np.linalg.norm(r.frames[:, strap] - target, axis=2)
+    assert drift.max() < 2e-3, drift.max()
+    moved = np.linalg.norm(target[-1] - target[0], axis=1)
+    assert moved.mean() > 0.01          # the body point itself travelled (not a trivial test)
+    # the targets keep their height above the turning surface (a fixed world offset ended up
+    # to 3.9 mm inside the shoulder here, where the body's contact then pushed the strap off it)
+    from sdk.geometry import SurfaceIndex
+
+    d_start = SurfaceIndex.build(seq.vertices[0], seq.faces).query(g.vertices[strap])[0]
+    d_end = SurfaceIndex.build(seq.vertices[-1], seq.faces).query(r.frames[-1, strap])[0]
+    assert np.abs(d_end - d_start).max() < 2e-3
+    assert np.abs(r.frames[:, hem] - g.vertices[hem]).max() < 2e-3
 
 
 def test_pins_from_the_cli_and_job_schema(run, tmp_path, capsys):
