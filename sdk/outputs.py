@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .io import save_mesh, split_seams, write_glb, write_text_atomic
-from .io.paths import check_not_input
+from .io.paths import check_not_input, check_writable_dir
 from .mesh import vertex_normals
 from .preview import BODY_RGB, GARMENT_RGB, preview_sheet, save_png
 from .rig import GarmentSkin, dense_weights, transfer_weights
@@ -62,7 +62,7 @@ def rig_garments(result) -> tuple[list, dict, str]:
 def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = True,
                   preview: str | bool = True, stem: str | None = None) -> dict:
     """Write the result under ``out_dir``; returns {kind: path} (also in result.json)."""
-    os.makedirs(out_dir, exist_ok=True)
+    check_writable_dir(out_dir, "output")  # a file or read-only folder: OptionsError, not OSError
     ch = result.character.mesh
     stem = stem or f"{'+'.join(g.mesh.name for g in result.garments)}_on_{ch.name}"
     inputs = [g.mesh.source for g in result.garments] + [ch.source]  # never written over (real paths)

@@ -88,3 +88,27 @@ def test_two_processes_racing_on_one_cache(tmp_path):
     m = json.loads(_outputs(tmp_path / "out3", ())["demo_tshirt_on_demo_character.result.json"])
     assert set(m["cache"].values()) == {"hit"}, m["cache"]
     _same(_outputs(tmp_path / "out1", drop), _outputs(tmp_path / "out3", drop), "outputs after the race")
+
+
+_CORR_HASH = r"""
+import hashlib, sys
+import numpy as np
+from sdk.body import load_default_body
+from sdk.correspond.garment_to_proxy import GarmentCorrOptions, garment_to_proxy
+from sdk.io import load_garment
+g = load_garment(sys.argv[1])
+c = garment_to_proxy(g.vertices, g.faces, load_default_body(), GarmentCorrOptions(threads=int(sys.argv[2])))
+print(hashlib.sha256(np.ascontiguousarray(c.canonical).tobytes() + np.ascontiguousarray(c.surface_point).tobytes()).hexdigest())
+"""
+
+
+def test_garment_network_correspondence_independent_of_thread_counts():
+    """Eigenbasis (BLAS) and network (onnxruntime) with 1 and 2 threads give the same bits."""
+    hashes = set()
+    for n in (1, 2):
+        env = dict(os.environ, PYTHONPATH=ROOT, OPENBLAS_NUM_THREADS=str(n), OMP_NUM_THREADS=str(n))
+        p = subprocess.run([sys.executable, "-c", _CORR_HASH, DEMO[0], str(n)], capture_output=True, text=True,
+                           env=env, timeout=900)
+        assert p.returncode == 0, p.stderr[-1500:]
+        hashes.add(p.stdout.strip().splitlines()[-1])
+    assert len(hashes) == 1
