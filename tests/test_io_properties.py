@@ -64,7 +64,10 @@ def test_gltf_accessor_packing_round_trip(tmp_path_factory, m, skinned):
     p = tmp_path_factory.mktemp("glb") / "m.glb"
     write_glb(str(p), [part], skeleton=skel)
     r = read_gltf(str(p))
-    assert np.array_equal(r.vertices, m.vertices.astype(np.float32))  # identity skin: bind pose kept
+    if skinned:  # posed by an identity skin: the weights' renormalisation costs an ulp at most
+        np.testing.assert_allclose(r.vertices, m.vertices.astype(np.float32), rtol=1e-12, atol=1e-12)
+    else:
+        assert np.array_equal(r.vertices, m.vertices.astype(np.float32))
     assert np.array_equal(r.faces, m.faces)
     if m.uvs is not None:
         assert np.array_equal(r.uvs, m.uvs.astype(np.float32))
