@@ -39,9 +39,19 @@ def start(target: str, seconds: int, work: str) -> dict:
     return {"target": target, "proc": p, "t0": time.time(), "log": log.name, "dir": os.path.join(work, target)}
 
 
+def wait_batch(batch: list) -> list:
+    """Wait for every run of the batch, each timed when it ends (a crash ends a run early)."""
+    pending = {r["proc"].pid: r for r in batch}
+    while pending:
+        pid, status, ru = os.wait4(-1, 0)
+        if pid in pending:
+            r = pending.pop(pid)
+            r.update(status=status, rusage=ru, wall=time.time() - r["t0"])
+    return [finish(r) for r in batch]
+
+
 def finish(run: dict) -> dict:
-    _, status, ru = os.wait4(run["proc"].pid, 0)
-    wall = time.time() - run["t0"]
+    status, ru, wall = run["status"], run["rusage"], run["wall"]
     text = open(run["log"], errors="replace").read()
     done = re.findall(r"#(\d+)\s+(?:DONE|pulse|NEW|REDUCE|INITED)\s+cov: (\d+) ft: (\d+) corp: (\d+)", text)
     stats = dict(re.findall(r"stat::(\w+):\s+(\d+)", text))
@@ -70,7 +80,7 @@ def main() -> int:
     while queue:
         batch = [start(t, a.seconds, a.work) for t in queue[:a.parallel]]
         queue = queue[a.parallel:]
-        results += [finish(r) for r in batch]
+        results += wait_batch(batch)
     if a.update and os.path.exists(a.out):
         with open(a.out) as f:
             old = [r for r in json.load(f)["targets"] if r["target"] not in a.targets]
