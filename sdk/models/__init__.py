@@ -189,9 +189,16 @@ def check_model_file(name: str, path: str, load: bool = True) -> None:
                                  "the file is corrupted or was replaced; reinstall the SDK, or put a re-exported "
                                  f"model in a folder named by {ENV}")
     else:
+        key = (name, os.path.realpath(path), os.path.getsize(path), os.stat(path).st_mtime_ns)
+        if key in _CHECKED:
+            return
         onnx_header(path)
         if load:
             session_class(name)(path, threads=1)
+            _CHECKED.add(key)
+
+
+_CHECKED: set = set()   # user model files that loaded with the right inputs/outputs (by size, mtime)
 
 
 def session_class(name: str):
