@@ -68,6 +68,7 @@ def _resolve_job(job: dict, base: str, what: str) -> dict:
         for g in o["garments"]:
             g["path"] = os.path.join(base, g["path"])
     job["output_dir"] = os.path.join(base, job["output_dir"])
+    job["job_dir"] = base   # user pins name files relative to the job file
     if "cache_dir" in job:
         job["cache_dir"] = os.path.join(base, job["cache_dir"])
     return job
@@ -136,13 +137,15 @@ def _file_sha(path: str) -> str:
     return h.hexdigest()
 
 
-def pair_key(outfit: dict, cdesc: dict, ctx: Context, shas: dict) -> str:
+def pair_key(outfit: dict, cdesc: dict, ctx: Context, shas: dict, job_dir: str) -> str:
     """Hash of everything a pair's outputs depend on: input file contents, load and dress
     options, output options and the SDK version."""
     from .results import hash_arrays
 
     o = {k: v for k, v in asdict(ctx.options).items() if k not in ("quiet", "cache_dir")}
-    return hash_arrays([dict(g, path=shas[g["path"]]) for g in outfit["garments"]],
+    pin_files = [_file_sha(os.path.join(job_dir, pd["file"])) for g in outfit["garments"]
+                 for pd in g.get("pins", []) if "file" in pd]
+    return hash_arrays([dict(g, path=shas[g["path"]]) for g in outfit["garments"]], pin_files,
                        dict(cdesc, path=shas[cdesc["path"]]), o,
                        {"formats": list(ctx.formats), "rigged": ctx.rigged, "preview": ctx.preview}, __version__)
 
@@ -157,12 +160,13 @@ def plan_job(job: dict, ctx: Context, resume: bool = True) -> Plan:
             oname, cname = outfit_label(outfit, oi), character_label(cdesc, ci)
             p = {"name": f"{oname}__{cname}", "outfit": oname, "character": cname, "oi": oi, "ci": ci,
                  "output_dir": os.path.join(job["output_dir"], f"{oname}__{cname}"),
-                 "key": pair_key(outfit, cdesc, ctx, shas)}
+                 "key": pair_key(outfit, cdesc, ctx, shas, job["job_dir"])}
             pairs.append(p)
             (skipped if resume and pair_complete(p["output_dir"], p["key"]) else todo).append(p)
     nodes = []
     for oi in sorted({p["oi"] for p in todo}):
-        nodes.append(Node(f"outfit:{oi}", "outfit", {"outfit": job["outfits"][oi]}))
+        nodes.append(Node(f"outfit:{oi}", "outfit", {"outfit": job["outfits"][oi], "index": oi,
+                                                    "job_dir": job["job_dir"]}))
     for ci in sorted({p["ci"] for p in todo}):
         nodes.append(Node(f"character:{ci}", "character", {"character": job["characters"][ci]}))
     for p in todo:
@@ -280,12 +284,15 @@ def side_stages(scope: str, assets, opts) -> tuple[dict, dict]:
 
 def _outfit(spec: dict, ctx: Context):
     from .io import load_garment
+    from .pins import PinSpec
 
-    gs = []
+    gs, oi = [], spec["index"]
     for gi, gd in enumerate(spec["outfit"]["garments"]):
         g = load_garment(gd["path"], units=gd.get("units", "auto"), up=gd.get("up", "y"),
                          layer=gd.get("layer", gi), material=gd.get("material", "cotton"))
         g.materials = dict(gd.get("materials", {}))
+        g.pins = [PinSpec.from_json(pd, spec["job_dir"], f"outfits[{oi}].garments[{gi}].pins[{k}]")
+                  for k, pd in enumerate(gd.get("pins", []))]
         gs.append(g)
     mem, log = side_stages("garment", gs, ctx.options)
     return SideValue(gs, mem, log), log
@@ -501,7 +508,7 @@ def run_job(job, engine: str = "local", address: str | None = None, workers: int
     t0 = time.perf_counter()
     plan = plan_job(job, ctx, resume)
     emit = _emitter(progress, t0)
-    emit("job", status="start", engine=engine, pairs=len(plan.pairs), to_run=len(plan.pairs) - len(plan.skipped))
+    emit("batch", status="start", engine=engine, pairs=len(plan.pairs), to_run=len(plan.pairs) - len(plan.skipped))
     for p in plan.skipped:
         emit("pair", pair=p["name"], status="skipped")
     shutil.rmtree(state_dir, ignore_errors=True)
@@ -526,7 +533,7 @@ def run_job(job, engine: str = "local", address: str | None = None, workers: int
     from .io.atomic import write_text_atomic
 
     write_text_atomic(os.path.join(job["output_dir"], "job.result.json"), json.dumps(summary, indent=1))
-    emit("job", status="done", ok=summary["ok"], done=summary["counts"]["done"],
+    emit("batch", status="done", ok=summary["ok"], done=summary["counts"]["done"],
          failed=summary["counts"]["failed"], skipped=summary["counts"]["skipped"])
     return summary
 
@@ -542,7 +549,7 @@ def _meta_reporter(emit, pair_names: dict):
     """Turns each finished node's meta into events: its stage events (tagged with the pair or
     the shared node), then a ``pair`` event for pair nodes."""
     def on_meta(m: dict) -> None:
-        tag = {"pair": pair_names[m["node"]]} if m["kind"] == "pair" else {"node": m["node"]}
+        tag = {"job": pair_names[m["node"]]} if m["kind"] == "pair" else {"node": m["node"]}
         for ev in m["events"]:
             emit(ev["event"], **{k: v for k, v in ev.items() if k not in ("v", "event", "t")}, **tag)
         if m["kind"] == "pair":

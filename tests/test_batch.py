@@ -87,11 +87,13 @@ def test_ray_job_runs_each_garment_and_character_stage_once(cold):
 
 def test_progress_events_per_pair_and_contact_sheet(cold):
     ev = cold["events"]
-    assert ev[0]["event"] == "job" and ev[0]["status"] == "start" and ev[-1]["status"] == "done"
+    assert ev[0]["event"] == "batch" and ev[0]["status"] == "start" and ev[-1]["status"] == "done"
+    for e in ev:
+        validate(e, "progress_event.schema.json")
     done = sorted(e["pair"] for e in ev if e["event"] == "pair")
     assert done == sorted(p["name"] for p in cold["summary"]["pairs"])
     cloth = [e for e in ev if e["event"] == "stage" and e["stage"] == "cloth" and e["status"] == "done"]
-    assert sorted(e["pair"] for e in cloth) == done and all(e["seconds"] > 0 for e in cloth)
+    assert sorted(e["job"] for e in cloth) == done and all(e["seconds"] > 0 for e in cloth)
     sheet = cold["summary"]["contact_sheet"]
     with Image.open(sheet) as im:
         assert im.size == (2 * 240, 2 * (240 + 18))
