@@ -21,7 +21,7 @@ success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, 
         [--jobs 2] [--variants ours,nearest,start] [--full] [--generate-only]
 Generated meshes are cached under bench/realistic_corpus/cache/ (ignored by git); outputs go to
 out/realistic/<variant>/<pair>/. Results merge into bench/results/realistic.json (rows of pairs
-not run keep their last values), plus the contact sheet bench/results/realistic_sheet.png.
+not run keep their last values), plus the contact sheets bench/results/realistic_sheet.png (ours) and realistic_sheet_start.png.
 Exits non-zero when the corpus cannot be generated or no pair ran.
 """
 from __future__ import annotations
@@ -47,7 +47,6 @@ from bench.realistic_corpus.corpus import PAIRS, materialise  # noqa: E402
 CACHE = ROOT / "bench" / "realistic_corpus" / "cache"
 OUT = ROOT / "out" / "realistic"
 RESULTS = ROOT / "bench" / "results" / "realistic.json"
-SHEET = ROOT / "bench" / "results" / "realistic_sheet.png"
 START_COMMIT = "ac0a636"
 LIMITS = dict(clipping_faces=0.005, poke_mm=5.0, strain=0.05, slid=0.05)
 QUICK = ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
@@ -172,15 +171,16 @@ def summarise(rows: list, variants: list) -> dict:
     return out
 
 
-def contact_sheet(rows: list, variant: str, path: Path, thumb: int = 160) -> None:
-    """All pairs' previews (row 1 of each: the garment around the proxy fitted inside it; row 2:
-    the dressed character), labelled with the pair and its verdict."""
+def contact_sheet(rows: list, variant: str, path: Path, thumb: int = 140) -> None:
+    """All pairs' previews, front view (top: the garment as given around the proxy fitted
+    inside it; bottom: the dressed character), labelled with the pair and its verdict."""
     from PIL import Image, ImageDraw
 
     cells = []
     for r in rows:
         p = (r.get(variant) or {}).get("preview")
-        im = Image.open(p).convert("RGB") if p and os.path.exists(p) else Image.new("RGB", (thumb, 2 * thumb), "grey")
+        im = Image.open(p).convert("RGB") if p and os.path.exists(p) else Image.new("RGB", (3, 2), "grey")
+        im = im.crop((0, 0, im.width // 3, im.height))   # the front view of both rows
         im = im.resize((thumb, int(thumb * im.height / im.width)))
         cells.append((r, im))
     if not cells:
@@ -215,6 +215,12 @@ def print_table(rows: list, variants: list) -> None:
     print(f"\n{'pair':52s} {hdr}")
     for r in rows:
         print(f"{r['pair']:52s} " + " ".join(cell(r.get(v)) for v in variants))
+
+
+def sheet_path(out: str, variant: str) -> Path:
+    """Contact sheet beside the results file: realistic_sheet.png (ours), realistic_sheet_start.png."""
+    p = Path(out)
+    return p.with_name(p.stem + "_sheet" + ("" if variant == "ours" else f"_{variant}") + ".png")
 
 
 def write_results(path: str, new: list, full: bool):
@@ -289,7 +295,7 @@ def main(argv=None) -> int:
             rows, vs = write_results(a.out, new, a.full)
             for v in ("ours", "start"):
                 if v in vs:
-                    contact_sheet(rows, v, SHEET if v == "ours" else SHEET.with_name("realistic_sheet_start.png"))
+                    contact_sheet(rows, v, sheet_path(a.out, v))
         return r
 
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
@@ -297,10 +303,9 @@ def main(argv=None) -> int:
     rows, all_variants = write_results(a.out, new, a.full)
     print_table(rows, all_variants)
     print("\nsummary:", json.dumps(summarise(rows, all_variants), indent=1))
-    if "ours" in all_variants:
-        contact_sheet(rows, "ours", SHEET)
-    if "start" in all_variants:
-        contact_sheet(rows, "start", SHEET.with_name("realistic_sheet_start.png"))
+    for v in ("ours", "start"):
+        if v in all_variants:
+            contact_sheet(rows, v, sheet_path(a.out, v))
     if new and not any(r.get(v, {}).get("ok") for r in new for v in variants):
         print("no pair was dressed", file=sys.stderr)
         return 1
