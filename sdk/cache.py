@@ -1,4 +1,5 @@
-"""On-disk stage cache that verifies what it reads, and per-stage bookkeeping (timings, hits).
+"""On-disk stage cache that verifies what it reads, and per-stage bookkeeping (timings, hits;
+progress events go through :mod:`sdk.progress`).
 
 A stage result is stored under ``<cache_dir>/<stage>/<key>.npz`` where the key hashes the
 stage's inputs and options (:func:`sdk.results.hash_arrays`), so a garment's correspondence and
@@ -20,7 +21,6 @@ import io
 import json
 import os
 import re
-import sys
 import tempfile
 import time
 import zipfile
@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import __version__
+from .progress import Progress
 from .results import load_result, result_path, save_result
 
 CACHE_FORMAT = 1
@@ -175,26 +176,6 @@ class StageLog:
     warnings: list = field(default_factory=list)
 
 
-class Progress:
-    """Minimal progress reporting on stderr; ``quiet`` for plugins and tests."""
-
-    def __init__(self, quiet: bool = False, stream=None):
-        self.quiet = quiet
-        self.stream = stream or sys.stderr
-
-    def stage(self, name: str, status: str) -> None:
-        if not self.quiet:
-            print(f"[luiviton] {name:<18s} {status}", file=self.stream, flush=True)
-
-    def bar(self, name: str, done: int, total: int) -> None:
-        if self.quiet or total <= 0:
-            return
-        n = int(30 * done / total)
-        end = "\n" if done >= total else "\r"
-        print(f"[luiviton] {name:<18s} [{'#' * n}{'.' * (30 - n)}] {done}/{total}", end=end,
-              file=self.stream, flush=True)
-
-
 class StageCache:
     """Run-or-load for pure stages. ``cache_dir=None`` disables the disk cache.
 
@@ -243,7 +224,7 @@ class StageCache:
             self.log.warnings.append(f"cache repair: the {stage} entry {key} was {repair}; recomputed and replaced")
         if self.dir:
             self._store(res, stage, key)
-        self.progress.stage(stage, f"done in {self.log.timings_s[stage]:.1f} s")
+        self.progress.stage(stage, "done", self.log.timings_s[stage])
         return res
 
     @staticmethod
