@@ -10,6 +10,7 @@ the job's state folder count the retries for the summary.
 from __future__ import annotations
 
 import os
+import time
 
 from .batch import THREAD_ENV, Failed, crashed_meta, execute
 from .errors import OptionsError
@@ -40,6 +41,7 @@ def init_ray(address: str | None = None, workers: int | None = None):
         # Ray renices its workers (+15) by default: a local job's tasks run at the driver's priority
         os.environ.setdefault("RAY_worker_niceness", "0")
     for attempt in range(START_ATTEMPTS):
+        t0 = time.time()
         try:
             ray.init(**ray_init_kwargs(address, workers))
             return ray
@@ -47,9 +49,23 @@ def init_ray(address: str | None = None, workers: int | None = None):
             raise OptionsError(f"address {address}: no Ray cluster reachable ({e})") from None
         except Exception as e:   # a local raylet that missed Ray's 30 s start-up window (a busy machine)
             ray.shutdown()
+            _end_children_since(t0)
             if address is not None or "timed out during startup" not in str(e) or attempt == START_ATTEMPTS - 1:
                 raise
     return ray
+
+
+def _end_children_since(t0: float) -> None:
+    """Terminate the Ray processes this process started since ``t0`` (a failed start leaves its
+    GCS, dashboard and monitors running)."""
+    import psutil   # the copy Ray bundles (importable once ray is)
+
+    for c in psutil.Process().children(recursive=True):
+        try:
+            if c.create_time() >= t0 - 1 and "ray" in " ".join(c.cmdline()):
+                c.terminate()
+        except psutil.Error:
+            pass
 
 
 def _ray():
