@@ -57,7 +57,8 @@ def run_job(path: str, quiet: bool = False) -> dict:
                     gs.append(g)
                 res = dress(gs, ch, opts)
                 outputs = write_outputs(res, out_dir, formats=tuple(o.get("formats", ("obj", "glb"))),
-                                        rigged=o.get("rigged", True), preview=o.get("preview", True))
+                                        rigged=o.get("rigged", True), preview=o.get("preview", True),
+                                        garment_only=o.get("garment_only", False), rest_obj=o.get("rest_obj", False))
                 results.append(res.manifest(outputs))
             except LuivitonError as e:
                 results.append({"ok": False, "sdk_version": __version__, "error": type(e).__name__,

@@ -63,7 +63,8 @@ def _dress(args) -> dict:
 
     res = dress(args.garments, args.character, _dress_options(args))
     outputs = write_outputs(res, args.output, formats=_formats(args), rigged=not args.no_rig,
-                            preview=args.preview if args.preview else True)
+                            preview=args.preview if args.preview else True, garment_only=args.garment_only,
+                            rest_obj=args.rest_obj)
     return res.manifest(outputs)
 
 
@@ -74,7 +75,8 @@ def _resize(args) -> dict:
     base = dress(args.garments, args.character, _dress_options(args, size=None))
     res = resize(base, _size_arg(args))
     outputs = write_outputs(res, args.output, formats=_formats(args), rigged=not args.no_rig,
-                            preview=args.preview if args.preview else True)
+                            preview=args.preview if args.preview else True, garment_only=args.garment_only,
+                            rest_obj=args.rest_obj)
     return res.manifest(outputs)
 
 
@@ -120,7 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
         g.add_argument("--auto-size", action="store_true", help="size from the fitted xyz scale s")
         q.add_argument("--material", help="material preset for every garment (schemas/materials.json)")
         q.add_argument("--preview", metavar="PNG", help="preview image path (default: in the output folder)")
-        q.add_argument("--format", action="append", choices=["obj", "glb"])
+        q.add_argument("--format", action="append", choices=["obj", "glb", "gltf", "garment.glb", "garment.gltf"],
+                       help="repeatable; glb/gltf: the character's file with the garment added, bound to its "
+                            "skin; garment.*: the garment alone on a copy of the character's skeleton")
+        q.add_argument("--garment-only", action="store_true",
+                       help="write glb/gltf as the garment alone, skinned to the character's skeleton")
+        q.add_argument("--rest-obj", action="store_true", help="also write the garment in the bind pose (OBJ)")
         q.add_argument("--no-rig", action="store_true", help="do not skin the garment in the GLB")
         q.add_argument("--frames", type=int, default=30)
         q.add_argument("--static-frames", type=int, default=10)

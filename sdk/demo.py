@@ -18,5 +18,7 @@ def run_demo(out_dir: str = "out/demo", quiet: bool = False, cache_dir: str | No
 
     opts = DressOptions(quiet=quiet) if cache_dir is None else DressOptions(quiet=quiet, cache_dir=cache_dir)
     res = dress(DEMO_GARMENT, DEMO_CHARACTER, opts)
-    outputs = write_outputs(res, out_dir)
+    # the dressed scene (the character as it came, the garment bound to its skin) and the
+    # garment alone on a copy of its skeleton
+    outputs = write_outputs(res, out_dir, formats=("obj", "glb", "garment.glb"))
     return res.manifest(outputs)

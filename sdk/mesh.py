@@ -47,7 +47,9 @@ class Skin:
     """A glTF-style skin: per-vertex joint indices/weights into ``joint_names``.
 
     joints (N,4) int, weights (N,4) float, inverse_bind (J,4,4), joint_parents (J,) (-1 root),
-    joint_world_rest (J,4,4) world matrices of the joints in the bind pose (internal frame).
+    joint_world_rest (J,4,4) world matrices of the joints as the file poses them (its scene
+    pose; the bind pose is ``inv(inverse_bind)``), in the file's frame; index: the skin's index
+    in its glTF file.
     """
 
     joint_names: list
@@ -56,6 +58,7 @@ class Skin:
     weights: np.ndarray
     inverse_bind: np.ndarray
     joint_world_rest: np.ndarray
+    index: int = 0
 
 
 @dataclass

@@ -95,7 +95,9 @@ class DressResult:
                 "garments": [g.mesh.source or g.mesh.name for g in self.garments],
                 "outputs": outputs or {}, "timings_s": {k: round(v, 3) for k, v in self.log.timings_s.items()},
                 "cache": dict(self.log.cache), "metrics": self.metrics,
-                "fallbacks": list(self.log.fallbacks), "warnings": list(self.log.warnings)}
+                "fallbacks": list(self.log.fallbacks), "warnings": list(self.log.warnings),
+                # units, up axis and rig of the written files (sdk.outputs.rig_report)
+                **self.state.get("output_report", {})}
 
 
 # ----------------------------------------------------------------------------- stages

@@ -101,3 +101,33 @@ def transfer_weights(garment_vertices: np.ndarray, garment_faces: np.ndarray,
     joints, weights = top_k(W, 4)
     return GarmentSkin(joints=joints, weights=weights, reliable=reliable, source=source,
                        joint_names=list(joint_names))
+
+
+def skinning_matrices(joints: np.ndarray, weights: np.ndarray, joint_matrices: np.ndarray) -> np.ndarray:
+    """(N,4,4) linear-blend matrices Σ_k w_k M_{j_k}; ``joint_matrices`` (J,4,4) map bind space
+    to the posed scene (glTF: joint world matrix @ inverse bind matrix)."""
+    return np.einsum("nk,nkab->nab", np.asarray(weights, np.float64), np.asarray(joint_matrices, np.float64)[joints])
+
+
+def unskin(posed: np.ndarray, joints: np.ndarray, weights: np.ndarray, joint_matrices: np.ndarray,
+           min_det: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse LBS: bind-space positions that, skinned with (joints, weights), land on ``posed``.
+
+    Per vertex the blended matrix is inverted exactly; where the blend nearly collapses
+    (joints rotated against each other, |det| < min_det) the dominant joint's matrix is
+    inverted instead and the miss shows in the residual. Returns (bind (N,3) float32-exact,
+    residual (N,): distance between the float32 bind position skinned again and ``posed``),
+    both in the units of ``posed``.
+    """
+    P = np.asarray(posed, np.float64)
+    M = skinning_matrices(joints, weights, joint_matrices)
+    A, t = M[:, :3, :3], M[:, :3, 3]
+    bad = np.abs(np.linalg.det(A)) < min_det
+    if bad.any():
+        dom = joints[np.arange(len(P)), np.argmax(weights, 1)]
+        A[bad] = np.asarray(joint_matrices, np.float64)[dom[bad], :3, :3]
+        t[bad] = np.asarray(joint_matrices, np.float64)[dom[bad], :3, 3]
+    bind = np.linalg.solve(A, (P - t)[..., None])[..., 0].astype(np.float32).astype(np.float64)
+    M = skinning_matrices(joints, weights, joint_matrices)
+    again = np.einsum("nab,nb->na", M[:, :3, :3], bind) + M[:, :3, 3]
+    return bind, np.linalg.norm(again - P, axis=1)

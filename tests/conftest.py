@@ -31,3 +31,36 @@ def renderer():
         pytest.skip(str(e))
     yield r
     r.release()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def validate_every_gltf_written():
+    """Every glTF/GLB the SDK writes during the tests goes through the Khronos validator at the
+    end of the session: 0 errors, 0 warnings (files changed afterwards by a test are skipped)."""
+    import hashlib
+
+    from sdk.io import gltf_write
+
+    import gltf_check
+
+    written = {}
+    save = gltf_write.save_container
+
+    def record(path, data):
+        save(path, data)
+        written[os.path.abspath(path)] = hashlib.sha256(data).hexdigest()
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(gltf_write, "save_container", record)
+    yield written
+    mp.undo()
+    if gltf_check.unavailable():
+        return
+    same = []
+    for p, h in written.items():
+        if os.path.isfile(p):
+            with open(p, "rb") as f:
+                if hashlib.sha256(f.read()).hexdigest() == h:
+                    same.append(p)
+    bad = gltf_check.problems(gltf_check.validate(same))
+    assert not bad, "glTF validator: " + "; ".join(bad[:20])

@@ -5,7 +5,7 @@ import pytest
 
 import sdk.io as io
 from sdk.errors import InvalidMeshError, OptionsError, UnitsError
-from sdk.io.gltf import write_glb
+from sdk.io.gltf_write import write_glb
 
 from conftest import external
 

@@ -75,6 +75,10 @@ def test_rigged_glb_uses_the_character_skeleton(run):
     assert g.skin is not None
     assert g.skin.joint_names == ch.skin.joint_names
     np.testing.assert_allclose(g.skin.weights.sum(1), 1.0, atol=1e-5)
+    # the character's own skin: same inverse bind matrices, its mesh first and unchanged
+    np.testing.assert_allclose(g.skin.inverse_bind, ch.skin.inverse_bind, atol=1e-7)
+    np.testing.assert_allclose(g.vertices[:ch.n_vertices], ch.frame.to_file(ch.vertices), atol=1e-6)
+    assert res.manifest(outputs)["rig"]["unskin_residual_max_m"] < 1e-5
 
 
 def test_warm_run_hits_every_stage(run):

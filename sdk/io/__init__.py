@@ -14,7 +14,8 @@ import numpy as np
 from ..errors import InvalidMeshError, OptionsError
 from ..mesh import Frame, Mesh, vertex_normals
 from .atomic import write_bytes_atomic, write_text_atomic
-from .gltf import read_gltf, split_seams, write_glb
+from .gltf import read_gltf
+from .gltf_write import split_seams, uv_to_gltf, write_glb
 from .obj import format_obj, parse_obj
 from .validate import validate_mesh
 
@@ -142,7 +143,7 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
         write_text_atomic(path, format_obj(mesh, P, None if N is None else mesh.frame.directions_to_file(N)))
     elif ext == ".glb":
         src, faces, uv = split_seams(mesh)
-        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv,
+        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv_to_gltf(mesh, uv),
                           "normals": mesh.frame.directions_to_file(vertex_normals(V, mesh.faces))[src],
                           "source_index": src}])
     else:

@@ -1,4 +1,4 @@
-"""Minimal glTF 2.0 / GLB reader and writer: triangle primitives, UVs, materials, skins.
+"""Minimal glTF 2.0 / GLB reader: triangle primitives, UVs, materials, skins (writing: gltf_write.py).
 
 trimesh reads glTF geometry but drops skins; we need the skin (joints, inverse bind matrices,
 per-vertex JOINTS_0/WEIGHTS_0) to transfer the character's rig to the garment, and we need to
@@ -234,115 +234,9 @@ def read_gltf(path: str) -> Mesh:
         jpos = {j: k for k, j in enumerate(jn)}
         jpar = np.array([jpos.get(int(parent[j]), -1) for j in jn], dtype=np.int64)
         skin = Skin(joint_names=[nodes[j].get("name", f"joint_{j}") for j in jn], joint_parents=jpar,
-                    joints=joints, weights=weights, inverse_bind=ibm, joint_world_rest=jw)
+                    joints=joints, weights=weights, inverse_bind=ibm, joint_world_rest=jw, index=int(skin_idx_used))
     return Mesh(vertices=verts, faces=faces,
                 uvs=uvs if has_uv else None, face_uvs=faces.copy() if has_uv else None,
                 face_group=np.concatenate(G), group_names=group_names,
                 face_material=np.concatenate(M), material_names=mat_names,
                 skin=skin)
-
-
-class _GlbBuilder:
-    def __init__(self):
-        self.bin = bytearray()
-        self.js = {"asset": {"version": "2.0", "generator": "LUIVITON"}, "buffers": [], "bufferViews": [],
-                   "accessors": [], "meshes": [], "nodes": [], "scenes": [{"nodes": []}], "scene": 0}
-
-    def add(self, arr: np.ndarray, gltf_type: str, ctype: int, target: int | None = None, minmax=False) -> int:
-        a = np.ascontiguousarray(arr)
-        while len(self.bin) % 4:
-            self.bin.append(0)
-        bv = {"buffer": 0, "byteOffset": len(self.bin), "byteLength": a.nbytes}
-        if target:
-            bv["target"] = target
-        self.bin += a.tobytes()
-        self.js["bufferViews"].append(bv)
-        acc = {"bufferView": len(self.js["bufferViews"]) - 1, "componentType": ctype,
-               "count": int(a.shape[0]), "type": gltf_type}
-        if minmax:
-            acc["min"] = a.min(0).astype(float).tolist()
-            acc["max"] = a.max(0).astype(float).tolist()
-        self.js["accessors"].append(acc)
-        return len(self.js["accessors"]) - 1
-
-    def to_bytes(self) -> bytes:
-        while len(self.bin) % 4:
-            self.bin.append(0)
-        self.js["buffers"] = [{"byteLength": len(self.bin)}]
-        j = json.dumps(self.js, separators=(",", ":")).encode("utf-8")
-        j += b" " * ((4 - len(j) % 4) % 4)
-        total = 12 + 8 + len(j) + 8 + len(self.bin)
-        return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(j), 0x4E4F534A) + j
-                + struct.pack("<II", len(self.bin), 0x004E4942) + bytes(self.bin))
-
-
-def split_seams(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """glTF needs per-vertex UVs: split vertices at UV seams.
-
-    Returns (source_index (M,) into mesh.vertices, faces (F,3) into the split vertices,
-    uvs (M,2) | None). Without UVs nothing is split and source_index is the identity.
-    """
-    if mesh.uvs is None or mesh.face_uvs is None:
-        return np.arange(mesh.n_vertices), mesh.faces.copy(), None
-    pairs = np.stack([mesh.faces.ravel(), np.maximum(mesh.face_uvs.ravel(), -1)], axis=1)
-    uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
-    uv = np.where(uniq[:, 1:2] >= 0, mesh.uvs[np.maximum(uniq[:, 1], 0)], 0.0)
-    return uniq[:, 0], inv.reshape(-1, 3), uv
-
-
-def write_glb(path_or_none, parts: list, skeleton: dict | None = None) -> bytes:
-    """Write meshes (and optionally a skeleton they are skinned to) to GLB bytes / a file.
-
-    parts: list of dicts with ``name``, ``vertices`` (M,3) file frame, ``faces`` (F,3),
-    optional ``normals`` (M,3), ``uvs`` (M,2), ``source_index`` (M,) (written as the custom
-    attribute ``_SOURCE_INDEX`` so engines can map back to the input vertex order),
-    ``joints`` (M,4) / ``weights`` (M,4) for skinned parts, ``rgba`` base colour.
-    skeleton: ``names`` (J,), ``parents`` (J,), ``world`` (J,4,4) bind-pose world matrices.
-    """
-    b = _GlbBuilder()
-    skin_index = None
-    if skeleton is not None:
-        names, parents, world = skeleton["names"], np.asarray(skeleton["parents"]), np.asarray(skeleton["world"], np.float64)
-        base = len(b.js["nodes"])
-        for j in range(len(names)):
-            local = world[j] if parents[j] < 0 else np.linalg.inv(world[parents[j]]) @ world[j]
-            b.js["nodes"].append({"name": str(names[j]), "matrix": local.T.reshape(-1).tolist()})
-        for j in range(len(names)):
-            if parents[j] >= 0:
-                b.js["nodes"][base + parents[j]].setdefault("children", []).append(base + j)
-            else:
-                b.js["scenes"][0]["nodes"].append(base + j)
-        ibm = np.linalg.inv(world).transpose(0, 2, 1).astype(np.float32).reshape(-1, 16)
-        b.js["skins"] = [{"joints": list(range(base, base + len(names))),
-                          "inverseBindMatrices": b.add(ibm, "MAT4", 5126)}]
-        skin_index = 0
-    b.js["materials"] = []
-    for part in parts:
-        v = np.asarray(part["vertices"], np.float32)
-        attrs = {"POSITION": b.add(v, "VEC3", 5126, 34962, minmax=True)}
-        if part.get("normals") is not None:
-            attrs["NORMAL"] = b.add(np.asarray(part["normals"], np.float32), "VEC3", 5126, 34962)
-        if part.get("uvs") is not None:
-            attrs["TEXCOORD_0"] = b.add(np.asarray(part["uvs"], np.float32), "VEC2", 5126, 34962)
-        if part.get("source_index") is not None:
-            attrs["_SOURCE_INDEX"] = b.add(np.asarray(part["source_index"], np.float32), "SCALAR", 5126, 34962)
-        if part.get("joints") is not None:
-            attrs["JOINTS_0"] = b.add(np.asarray(part["joints"], np.uint16), "VEC4", 5123, 34962)
-            attrs["WEIGHTS_0"] = b.add(np.asarray(part["weights"], np.float32), "VEC4", 5126, 34962)
-        idx = b.add(np.asarray(part["faces"], np.uint32).reshape(-1, 1), "SCALAR", 5125, 34963)
-        b.js["materials"].append({"name": part.get("name", "material"),
-                                  "pbrMetallicRoughness": {"baseColorFactor": list(part.get("rgba", (0.8, 0.8, 0.8, 1.0))),
-                                                           "metallicFactor": 0.0, "roughnessFactor": 0.9},
-                                  "doubleSided": True})
-        b.js["meshes"].append({"name": part.get("name", "mesh"), "primitives": [
-            {"attributes": attrs, "indices": idx, "material": len(b.js["materials"]) - 1, "mode": 4}]})
-        node = {"name": part.get("name", "mesh"), "mesh": len(b.js["meshes"]) - 1}
-        if part.get("joints") is not None and skin_index is not None:
-            node["skin"] = skin_index
-        b.js["nodes"].append(node)
-        b.js["scenes"][0]["nodes"].append(len(b.js["nodes"]) - 1)
-    data = b.to_bytes()
-    if path_or_none is not None:
-        from .atomic import write_bytes_atomic
-        write_bytes_atomic(path_or_none, data)
-    return data
