@@ -164,7 +164,8 @@ def _untextured(mat: dict) -> dict:
 def add_surface(b: GltfBuilder, mesh, P: np.ndarray, rgba, warnings: list, skin: int | None = None,
                 gskin: GarmentSkin | None = None) -> int:
     """``mesh`` at file-frame positions ``P`` as one mesh node: UV seams split, one primitive
-    per (group, material) in order of first use (the group name in the primitive's extras)."""
+    per (group, material) in order of first use (the group name in the primitive's extras),
+    ``_SOURCE_INDEX`` mapping every written vertex to its input vertex."""
     src, faces, uv = split_seams(mesh)
     uv = uv_to_gltf(mesh, uv)
     mats = _Materials(b, mesh, rgba, uv is not None, warnings)
@@ -177,12 +178,16 @@ def add_surface(b: GltfBuilder, mesh, P: np.ndarray, rgba, warnings: list, skin:
     N = vertex_normals(P, mesh.faces)[src]
     # normal maps need a tangent frame; engines would each generate their own otherwise
     bumpy = any("normalTexture" in b.js["materials"][k] for k in material)
-    attrs = b.add_attributes(P[src], N, uv, src, None if gskin is None else gskin.joints[src],
-                             None if gskin is None else gskin.weights[src],
-                             tangents=uv_tangents(P[src], N, uv, faces) if bumpy else None)
+    T = uv_tangents(P[src], N, uv, faces) if bumpy else None
     prims = []
     for f0, mat in zip(first, material):
-        prim = {"attributes": attrs, "indices": b.add_indices(faces[key == key[f0]]), "material": mat, "mode": 4}
+        # each primitive its own vertices (as exporters write them; border vertices repeat)
+        used, local = np.unique(faces[key == key[f0]], return_inverse=True)
+        sub = lambda a: None if a is None else a[used]  # noqa: E731
+        attrs = b.add_attributes(P[src[used]], N[used], sub(uv), src[used],
+                                 None if gskin is None else gskin.joints[src[used]],
+                                 None if gskin is None else gskin.weights[src[used]], tangents=sub(T))
+        prim = {"attributes": attrs, "indices": b.add_indices(local.reshape(-1, 3)), "material": mat, "mode": 4}
         if mesh.face_group is not None and mesh.group_names:
             prim["extras"] = {"group": mesh.group_names[int(g[f0])]}
         prims.append(prim)

@@ -29,7 +29,7 @@ def main(path):
     result = bpy.ops.import_scene.gltf(filepath=path)
     bpy.context.scene.frame_set(0)
     dg = bpy.context.evaluated_depsgraph_get()
-    out = {"result": sorted(result), "armatures": {}, "meshes": {}}
+    out = {"result": sorted(result), "armatures": {}, "meshes": {}, "actions": sorted(a.name for a in bpy.data.actions)}
     for ob in bpy.data.objects:
         if ob.type == "ARMATURE":
             out["armatures"][ob.name] = {

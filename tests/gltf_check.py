@@ -25,8 +25,12 @@ def validate(paths) -> list:
     paths = [os.fspath(p) for p in paths]
     if not paths:
         return []
-    out = subprocess.run(["node", SCRIPT, *paths], capture_output=True, text=True, timeout=600, check=True).stdout
-    return [json.loads(ln) for ln in out.splitlines() if ln.strip()]
+    reports = []
+    for i in range(0, len(paths), 64):  # a bounded command line
+        out = subprocess.run(["node", SCRIPT, *paths[i:i + 64]], capture_output=True, text=True, timeout=600,
+                             check=True).stdout
+        reports += [json.loads(ln) for ln in out.splitlines() if ln.strip()]
+    return reports
 
 
 def problems(reports) -> list:

@@ -49,8 +49,8 @@ def _acc(src, i):
     return _accessor(src.js, src.buffers, i, src.path)
 
 
-def _garment_prims(src):
-    node = next(n for n in src.js["nodes"] if n.get("name") == "studio_tshirt")
+def _garment_prims(src, name="studio_tshirt"):
+    node = next(n for n in src.js["nodes"] if n.get("name") == name)
     return node, src.js["meshes"][node["mesh"]]["primitives"]
 
 
@@ -263,6 +263,7 @@ def test_blender_imports_the_dressed_scene(studio):
 
     rep = _blender(studio.outputs["glb"])
     assert rep["result"] == ["FINISHED"] and len(rep["armatures"]) == 1
+    assert rep["actions"] == ["shrug"]  # the character's animation, driving the garment too
     bones = next(iter(rep["armatures"].values()))["bones"]
     names = studio.info["joint_names"]
     assert set(names) <= set(bones)
@@ -344,3 +345,54 @@ def test_unskin_inverts_linear_blend_skinning(rng):
     M2[1, :3, :3] = Rotation.from_euler("z", 180, degrees=True).as_matrix()
     _, res2 = unskin(np.array([[0.0, 1.0, 0.0]]), np.array([[0, 1, 0, 0]]), np.array([[0.5, 0.5, 0, 0]]), M2)
     assert np.isfinite(res2).all() and res2[0] > 0.5
+
+
+def test_gltf_garment_keeps_its_materials_and_gltf_character_its_image_files(studio, tmp_path):
+    """A glTF garment (here: the garment-only GLB read back) keeps its own materials and
+    textures; a .gltf character with image files gets them back byte for byte (embedded in GLB
+    output, copied beside .gltf output)."""
+    char = str(tmp_path / "char" / "studio_character.gltf")
+    os.makedirs(os.path.dirname(char))
+    make_studio_character(char)
+    src = read_source(char)
+    assert all("uri" in im for im in src.js["images"])
+    g = load_garment(studio.outputs["garment.glb"])
+    res = DressResult([g], [g.vertices], load_character(char), StageLog(), {}, {})
+    out = write_outputs(res, str(tmp_path / "out"), formats=("glb", "gltf"), preview=False)
+    o = read_source(out["glb"])
+    for i in range(len(src.js["images"])):
+        assert source_image_bytes(o, i) == source_image_bytes(src, i)
+    _, prims = _garment_prims(o, g.mesh.name)
+    names = [o.js["materials"][p["material"]]["name"] for p in prims]
+    assert names == ["print_cotton", "trim_rib"]
+    printed = o.js["materials"][prims[0]["material"]]
+    tex = o.js["textures"][printed["pbrMetallicRoughness"]["baseColorTexture"]["index"]]
+    folder = os.path.dirname(studio.garment)
+    assert source_image_bytes(o, tex["source"]) == open(os.path.join(folder, "textures", "print.png"), "rb").read()
+    # glTF UVs pass through unflipped
+    gp = read_source(studio.outputs["garment.glb"])
+    _, gprims = _garment_prims(gp)
+    np.testing.assert_array_equal(_acc(o, prims[0]["attributes"]["TEXCOORD_0"])[:50],
+                                  _acc(gp, gprims[0]["attributes"]["TEXCOORD_0"])[:50])
+    js = json.load(open(out["gltf"]))
+    for im in js["images"][:2]:
+        assert open(os.path.join(os.path.dirname(out["gltf"]), im["uri"]), "rb").read() == \
+            source_image_bytes(src, js["images"].index(im))
+
+
+def test_unrigged_scene_on_an_obj_character(studio, tmp_path):
+    """An OBJ character comes into the scene as a static mesh with its own groups; rigged=False
+    leaves the garment static in the scene pose."""
+    from sdk.io import save_mesh
+
+    ch = load_character(studio.char)
+    p = str(tmp_path / "hero.obj")
+    save_mesh(ch.mesh, p)
+    res = DressResult([load_garment(studio.garment)], [studio.drape], load_character(p), StageLog(), {}, {})
+    out = write_outputs(res, str(tmp_path / "out"), formats=("glb",), rigged=False, preview=False)
+    o = read_source(out["glb"])
+    assert [m["name"] for m in o.js["meshes"]] == ["hero", "studio_tshirt"] and "skins" not in o.js
+    _, prims = _garment_prims(o)
+    src_idx = _acc(o, prims[0]["attributes"]["_SOURCE_INDEX"]).astype(np.int64).ravel()
+    np.testing.assert_allclose(_acc(o, prims[0]["attributes"]["POSITION"]), studio.drape[src_idx], atol=1e-6)
+    assert "rig" not in json.load(open(out["manifest"]))
