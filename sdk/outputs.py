@@ -31,6 +31,7 @@ from .errors import InvalidMeshError, OptionsError
 from .io import save_mesh, write_bytes_atomic, write_text_atomic
 from .io.gltf_write import GltfBuilder, read_source, simple_material, split_seams, uv_to_gltf
 from .io.mtl import obj_material_library
+from .io.paths import check_not_input
 from .mesh import vertex_normals
 from .preview import BODY_RGB, GARMENT_RGB, preview_sheet, save_png
 from .rig import GarmentSkin, dense_weights, transfer_weights, unskin
@@ -309,11 +310,15 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     ch = result.character.mesh
     stem = stem or f"{'+'.join(g.mesh.name for g in result.garments)}_on_{ch.name}"
     many = len(result.garments) > 1
+    inputs = [g.mesh.source for g in result.garments] + [ch.source]  # never written over (real paths)
+    if isinstance(preview, str):
+        check_not_input(preview, inputs, "preview")  # before anything is written
     outputs, warnings = {}, result.log.warnings
     meshes = [replace(g.mesh, frame=ch.frame) for g in result.garments]
     if "obj" in formats:
         for m, v in zip(meshes, result.vertices):
             p = os.path.join(out_dir, f"{stem}.{m.name}.obj" if many else f"{stem}.obj")
+            check_not_input(p, inputs)
             outputs[f"obj:{m.name}" if many else "obj"] = save_mesh(m, p, vertices=v)
             _copy_sidecars(m, out_dir, warnings)
     scenes = [f for f in formats if f in SCENE_FORMATS]
@@ -325,11 +330,13 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     for f in scenes:
         b = build_scene(result, rig, f.startswith("garment."), warnings)
         p = os.path.join(out_dir, f"{stem}.{f}")
+        check_not_input(p, inputs)
         b.write(p)
         outputs[f] = p
     if rest_obj and rig is not None:
         for m, gr in zip(meshes, rig.garments):
             p = os.path.join(out_dir, f"{stem}.{m.name}.rest.obj" if many else f"{stem}.rest.obj")
+            check_not_input(p, inputs)
             outputs[f"rest_obj:{m.name}" if many else "rest_obj"] = save_mesh(m, p, vertices=ch.frame.to_internal(gr.bind))
     if preview:
         p = preview if isinstance(preview, str) else os.path.join(out_dir, f"{stem}.preview.png")
@@ -337,6 +344,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     result.state["output_report"] = rig_report(result, rig)
     manifest = result.manifest(outputs)
     mp = os.path.join(out_dir, f"{stem}.result.json")
+    check_not_input(mp, inputs)
     outputs["manifest"] = mp
     manifest["outputs"] = outputs
     write_text_atomic(mp, json.dumps(manifest, indent=1))

@@ -33,10 +33,26 @@ def renderer():
     r.release()
 
 
+_UNVALIDATED = {"now": False}  # inside a test marked gltf_not_validated
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "gltf_not_validated(reason): the glTF files this test writes are "
+                                       "deliberately not assets (packing/fuzz data) and skip the validator")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _UNVALIDATED["now"] = item.get_closest_marker("gltf_not_validated") is not None
+    yield
+    _UNVALIDATED["now"] = False
+
+
 @pytest.fixture(scope="session", autouse=True)
 def validate_every_gltf_written():
     """Every glTF/GLB the SDK writes during the tests goes through the Khronos validator at the
-    end of the session: 0 errors, 0 warnings (files changed afterwards by a test are skipped)."""
+    end of the session: 0 errors, 0 warnings (files changed afterwards by a test, and files of
+    tests marked ``gltf_not_validated``, are skipped)."""
     import hashlib
 
     from sdk.io import gltf_write
@@ -48,7 +64,8 @@ def validate_every_gltf_written():
 
     def record(path, data):
         save(path, data)
-        written[os.path.abspath(path)] = hashlib.sha256(data).hexdigest()
+        if not _UNVALIDATED["now"]:
+            written[os.path.abspath(path)] = hashlib.sha256(data).hexdigest()
 
     mp = pytest.MonkeyPatch()
     mp.setattr(gltf_write, "save_container", record)

@@ -22,7 +22,8 @@ from urllib.parse import quote, unquote
 import numpy as np
 
 from ..errors import InvalidMeshError
-from .atomic import write_bytes_atomic, write_text_atomic
+from .atomic import write_bytes_atomic
+from .paths import confined_path
 
 GENERATOR = "LUIVITON"
 _FLOAT, _UINT16, _UINT32 = 5126, 5123, 5125
@@ -75,16 +76,6 @@ def as_gltf_image(data: bytes, name: str) -> tuple[bytes, str]:
     return buf.getvalue(), "image/png"
 
 
-def inside(base: str, rel: str) -> str | None:
-    """Absolute path of ``rel`` under ``base`` when it stays inside ``base`` (no ``..`` escape,
-    no absolute path, symlinks resolved), else None: a file never pulls in files from elsewhere."""
-    if not rel or os.path.isabs(rel) or rel.startswith(("\\", "/")):
-        return None
-    root = os.path.realpath(base)
-    p = os.path.realpath(os.path.join(root, rel))
-    return p if p.startswith(root + os.sep) else None
-
-
 def _unique_name(name: str, taken: set) -> str:
     stem, ext = os.path.splitext(name)
     out, k = name, 1
@@ -135,7 +126,7 @@ class GltfBuilder:
             uri = im.get("uri")
             if uri is None or uri.startswith("data:"):
                 continue
-            p = inside(source.base, unquote(uri))
+            p = confined_path(source.base, unquote(uri))
             if p is None or not os.path.isfile(p):
                 raise InvalidMeshError(f"{source.path}: image {i} ({uri!r}) is missing or outside the asset's folder")
             with open(p, "rb") as f:
@@ -436,7 +427,7 @@ def source_image_bytes(source: GltfSource, index: int) -> bytes:
     uri = im.get("uri", "")
     if uri.startswith("data:"):
         return base64.b64decode(uri.split(",", 1)[1])
-    p = inside(source.base, unquote(uri))
+    p = confined_path(source.base, unquote(uri))
     if p is None or not os.path.isfile(p):
         raise InvalidMeshError(f"{source.path}: image {index} ({uri!r}) is missing or outside the asset's folder")
     with open(p, "rb") as f:

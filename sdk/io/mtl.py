@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
-from .gltf_write import inside
+from .paths import confined_path
 
 # MTL texture options and how many arguments each takes (-o/-s/-t take 1 to 3 numbers)
 _TEX_OPTS = {"-bm": 1, "-boost": 1, "-mm": 2, "-texres": 1, "-clamp": 1, "-blendu": 1, "-blendv": 1,
@@ -134,7 +134,7 @@ def obj_material_library(mesh) -> MaterialLibrary:
     real_root = os.path.realpath(root)
     names = [ln.strip()[len("mtllib"):].strip() for ln in lines if ln.strip().startswith("mtllib")]
     for name in names:
-        p = inside(root, name)
+        p = confined_path(root, name)
         if p is None or not os.path.isfile(p):
             lib.warnings.append(f"{mesh.source}: material library {name!r} is missing or outside the OBJ's folder")
             continue
@@ -144,7 +144,7 @@ def obj_material_library(mesh) -> MaterialLibrary:
         mtl_dir = os.path.relpath(os.path.dirname(p), real_root)
 
         def resolve(tex, mtl_dir=mtl_dir):
-            q = inside(root, os.path.normpath(os.path.join(mtl_dir, tex.replace("\\", "/"))))
+            q = confined_path(root, os.path.normpath(os.path.join(mtl_dir, tex.replace("\\", "/"))))
             return q if q is not None and os.path.isfile(q) else None
 
         mats, missing = parse_mtl(text, resolve)
