@@ -97,6 +97,7 @@ class GltfBuilder:
         self.bin = bytearray()
         self.images: dict = {}    # image index -> (bytes, mime, file name): placed on serialising
         self._image_of: dict = {}  # sha256 of image bytes -> image index (a texture is stored once)
+        self._file_names: set = set()  # image file names of .gltf output, unique
         if source is None:
             self.js = {"asset": {"version": "2.0", "generator": GENERATOR}, "scenes": [{"nodes": []}], "scene": 0}
             return
@@ -121,7 +122,6 @@ class GltfBuilder:
         self.js.pop("buffers", None)
 
     def _absorb_images(self, source: GltfSource) -> None:
-        taken = set()
         for i, im in enumerate(self.js.get("images", [])):
             uri = im.get("uri")
             if uri is None or uri.startswith("data:"):
@@ -132,7 +132,8 @@ class GltfBuilder:
             with open(p, "rb") as f:
                 data = f.read()
             rel = os.path.relpath(p, os.path.realpath(source.base)).replace(os.sep, "/")
-            self.images[i] = (data, im.get("mimeType") or image_mime(data) or "image/png", _unique_name(rel, taken))
+            mime = im.get("mimeType") or image_mime(data) or "image/png"
+            self.images[i] = (data, mime, _unique_name(rel, self._file_names))
 
     def source_accessor(self, source: GltfSource, index: int) -> np.ndarray:
         from .gltf import _accessor
@@ -220,7 +221,7 @@ class GltfBuilder:
         images.append({"name": stem})
         i = len(images) - 1
         ext = ".png" if mime == "image/png" else ".jpg"
-        self.images[i] = (data, mime, f"textures/{stem}{ext}")
+        self.images[i] = (data, mime, _unique_name(f"textures/{stem}{ext}", self._file_names))
         self._image_of[key] = i
         return i
 
