@@ -31,7 +31,7 @@ from .errors import InvalidMeshError, OptionsError
 from .io import save_mesh, write_bytes_atomic, write_text_atomic
 from .io.gltf_write import GltfBuilder, read_source, simple_material, split_seams, uv_to_gltf
 from .io.mtl import obj_material_library
-from .io.paths import check_not_input
+from .io.paths import check_not_input, check_writable_dir
 from .mesh import vertex_normals
 from .preview import BODY_RGB, GARMENT_RGB, preview_sheet, save_png
 from .rig import GarmentSkin, dense_weights, transfer_weights, unskin
@@ -306,7 +306,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     (``<stem>.rest.obj``). rigged=False: garments static in the scene pose, no skin.
     """
     formats = _resolve_formats(formats, garment_only)
-    os.makedirs(out_dir, exist_ok=True)
+    check_writable_dir(out_dir, "output")  # a file or read-only folder: OptionsError, not OSError
     ch = result.character.mesh
     stem = stem or f"{'+'.join(g.mesh.name for g in result.garments)}_on_{ch.name}"
     many = len(result.garments) > 1

@@ -360,7 +360,7 @@ class GltfBuilder:
             self._list("animations").append(out)
 
     # ------------------------------------------------------------------ serialising
-    def _finish(self, embed_images: bool) -> tuple[dict, bytes, dict]:
+    def _finish(self, embed_images: bool, folder: str = "") -> tuple[dict, bytes, dict]:
         js = copy.deepcopy(self.js)
         b = GltfBuilder.__new__(GltfBuilder)
         b.bin, b.js = bytearray(self.bin), js
@@ -372,8 +372,8 @@ class GltfBuilder:
                 im["bufferView"], im["mimeType"] = b.add_view(data), mime
             else:
                 im.pop("bufferView", None)
-                im["uri"] = quote(fname)
-                files[fname] = data
+                im["uri"] = quote(folder + fname)
+                files[folder + fname] = data
         b._align(4)
         return js, bytes(b.bin), files
 
@@ -389,16 +389,18 @@ class GltfBuilder:
         return struct.pack("<III", 0x46546C67, 2, 12 + len(out)) + out
 
     def write(self, path: str) -> list:
-        """Write ``.glb`` (one file) or ``.gltf`` (+ ``<stem>.bin`` + image files beside it),
-        each file atomically, the ``.gltf`` last. Returns the paths written."""
+        """Write ``.glb`` (one file) or ``.gltf`` (+ ``<stem>.bin`` + image files in
+        ``<stem>.textures/``), each file atomically, the ``.gltf`` last. Returns the paths written."""
         if os.path.splitext(path)[1].lower() != ".gltf":
             save_container(path, self.glb_bytes())
             return [path]
-        js, binary, files = self._finish(embed_images=False)
+        # every file starts with the .gltf's stem, so a result never lands on an unrelated file
+        stem = os.path.splitext(os.path.basename(path))[0]
+        js, binary, files = self._finish(embed_images=False, folder=f"{stem}.textures/")
         folder = os.path.dirname(os.path.abspath(path))
         written = []
         if binary:
-            bin_name = os.path.splitext(os.path.basename(path))[0] + ".bin"
+            bin_name = stem + ".bin"
             write_bytes_atomic(os.path.join(folder, bin_name), binary)
             js["buffers"] = [{"uri": quote(bin_name), "byteLength": len(binary)}]
             written.append(os.path.join(folder, bin_name))
