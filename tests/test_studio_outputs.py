@@ -36,7 +36,10 @@ def studio(tmp_path_factory):
     info = make_studio_character(char)
     gpath = make_studio_garment(str(d / "garment"))
     drape = np.load(DRAPE)["vertices"].astype(np.float64)
-    res = DressResult([load_garment(gpath)], [drape], load_character(char), StageLog(), {}, {})
+    # metrics belong to the dressing run (test_pipeline.py); here they only fill the manifest's schema
+    metrics = {"interpenetration_ratio": 0.0, "clipping_faces": 0.0, "poke_through_count": 0,
+               "poke_through_max_mm": 0.0, "slid": None}
+    res = DressResult([load_garment(gpath)], [drape], load_character(char), StageLog(), metrics, {})
     out = d / "out"
     outputs = write_outputs(res, str(out), formats=FORMATS, preview=False, rest_obj=True)
     return SimpleNamespace(info=info, char=char, garment=gpath, drape=drape, res=res, out=out, outputs=outputs,
