@@ -183,7 +183,13 @@ def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):
     d_start = SurfaceIndex.build(seq.vertices[0], seq.faces).query(g.vertices[strap])[0]
     d_end = SurfaceIndex.build(seq.vertices[-1], seq.faces).query(r.frames[-1, strap])[0]
     assert np.abs(d_end - d_start).max() < 2e-3
-    assert np.abs(r.frames[:, hem] - g.vertices[hem]).max() < 2e-3
+    # fixed vertices hold their file position, except where the moving body itself reaches them
+    # (contact wins over a pin: cloth is never left inside the body)
+    dev = np.linalg.norm(r.frames[:, hem] - g.vertices[hem], axis=2)
+    assert np.median(dev) < 1e-4
+    for k, j in zip(*np.nonzero(dev > 2e-3)):
+        d_body = SurfaceIndex.build(seq.vertices[k], seq.faces).query(g.vertices[hem][j:j + 1])[0][0]
+        assert d_body < 0.01, (k, j, dev[k, j], d_body)
 
 
 def test_pins_from_the_cli_and_job_schema(run, tmp_path, capsys):

@@ -429,6 +429,9 @@ def read_gltf(path: str) -> Mesh:
     faces = np.concatenate(F)
     uvs = np.concatenate(UV)
     has_uv = not np.isnan(uvs).all()
+    # NaN only marks primitives without TEXCOORD_0 here (accessors are checked finite on read):
+    # they get (0, 0) so a scene mixing textured and untextured meshes still loads
+    uvs = np.where(np.isnan(uvs), 0.0, uvs)
     skin = _read_skin(js, buffers, skin_idx_used, skin_parts, verts, world, parent, path) if skin_idx_used is not None else None
     if skin is not None:
         verts = skin[1]
