@@ -170,7 +170,7 @@ def main():
                      CharacterFitOptions(corres_sigma=None))]
             for src, fid, bary, w, opt in srcs:
                 t = time.perf_counter()
-                idx = net.char_index if src == "network_predicted" else case.corr_index
+                idx = np.arange(len(net.weight)) if src == "network_predicted" else case.corr_index
                 fit = fit_to_character(body, case.vertices, case.faces, idx, fid, bary, w, options=opt)
                 dt = time.perf_counter() - t + {"corrupted_plus_noise_filter": t_nf,
                                                 "network_predicted": t_net}.get(src, 0.0)

@@ -3,13 +3,17 @@ module and return a cacheable result. ``sdk.pipeline`` chains and caches them.""
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .correspond.baseline import character_nearest_proxy, garment_nearest_proxy
-from .solve.register import ProxyDFit, ProxyFit, fit_inside_garment, fit_to_character  # noqa: F401
+from .correspond.types import BodyCorrespondence, GarmentCorrespondence
 from .solve.cloth import ClothResult  # noqa: F401
+from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
+from .solve.register import ProxyDFit, ProxyFit, fit_inside_garment, fit_to_character  # noqa: F401
+from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
+from .solve.waistband import WAIST_COMPLIANCE, outfit_waistbands
 
 MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
 GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
@@ -33,31 +37,6 @@ def garment_model_id(method: str = "auto") -> str:
 
 def body_model_id(method: str = "auto") -> str:
     return "nearest" if method == "nearest" else _file_id(BODY_MODEL)
-
-
-@dataclass
-class GarmentCorrespondence:
-    """Per garment vertex: proxy face (N,), barycentrics (N,3), confidence (N,).
-    ``method``: 'network' or the name of the fallback used."""
-
-    face_id: np.ndarray
-    bary: np.ndarray
-    confidence: np.ndarray
-    method: str
-    info: dict = field(default_factory=dict)
-
-
-@dataclass
-class BodyCorrespondence:
-    """Pairs character vertex ``char_index`` (M,) ↔ proxy point (face_id (M,), bary (M,3)),
-    weight (M,) (0 for pairs the noise filter dropped). ``method`` as above."""
-
-    char_index: np.ndarray
-    face_id: np.ndarray
-    bary: np.ndarray
-    weight: np.ndarray
-    method: str
-    info: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -113,29 +92,10 @@ def garment_correspondence(vertices, faces, body, method: str = "auto") -> Garme
     if method == "auto" and os.path.exists(GARMENT_MODEL):
         from .correspond.garment_to_proxy import garment_to_proxy
 
-        gc = garment_to_proxy(vertices, faces, body)
-        return GarmentCorrespondence(face_id=gc.face_id, bary=gc.bary, confidence=gc.confidence, method="network",
-                                     info={"facing": gc.facing, "facing_scores": gc.facing_scores,
-                                           "model": gc.model, "timings": gc.timings})
+        return garment_to_proxy(vertices, faces, body)
     f, b = garment_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (garment_corr.onnx missing)"
-    return GarmentCorrespondence(face_id=f, bary=b, confidence=np.ones(len(f)), method=why)
-
-
-# Height-normalised Chamfer distance of the proxy+D fit above which the character is not
-# treated as a humanoid (good fits: ~1e-4, the paper's 1.19e-4; a cube or a quadruped: >1e-2).
-NOT_HUMANOID_CHAMFER = 3e-3
-
-
-def check_upright(vertices) -> None:
-    """Raise NotHumanoidError for a character lying down or far wider than tall."""
-    from .errors import NotHumanoidError
-
-    ext = np.ptp(np.asarray(vertices), axis=0)
-    if ext[1] < 0.5 * max(ext[0], ext[2]):
-        raise NotHumanoidError(
-            f"character is {ext[1]:.2f} m tall but {max(ext[0], ext[2]):.2f} m wide: it does not look like an "
-            "upright humanoid (y-up, standing). Pass up='z' for z-up files, or rotate it upright.")
+    return GarmentCorrespondence.from_surface_points(body, f, b, why)
 
 
 def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
@@ -143,16 +103,10 @@ def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorr
     if method == "auto" and os.path.exists(BODY_MODEL):
         from .correspond.body_to_proxy import body_to_proxy
 
-        bc = body_to_proxy(vertices, faces, body)
-        # the noise filter's rejects keep a quarter weight: on corrupted synthetic cases hard
-        # rejection lost more good pairs than it removed bad ones (bench/register.py)
-        w = bc.confidence * np.where(bc.valid, 1.0, 0.25)
-        return BodyCorrespondence(char_index=np.arange(len(w)), face_id=bc.face_id, bary=bc.bary, weight=w,
-                                  method="network", info={"n_views": bc.n_views, "kept": float(bc.valid.mean()),
-                                                          "model": bc.model, "timings": bc.timings})
+        return body_to_proxy(vertices, faces, body)
     f, b = character_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (body_corr.onnx missing)"
-    return BodyCorrespondence(char_index=np.arange(len(f)), face_id=f, bary=b, weight=np.ones(len(f)), method=why)
+    return BodyCorrespondence.from_surface_points(body, f, b, why)
 
 
 def fit_garment(vertices, faces, corr: GarmentCorrespondence, body) -> ProxyFit:
@@ -170,101 +124,19 @@ def fit_garment(vertices, faces, corr: GarmentCorrespondence, body) -> ProxyFit:
 
 def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
     """Proxy+D fit; raises NotHumanoidError when even the best fit stays far from the character."""
-    from .errors import NotHumanoidError
-    from .metrics import chamfer_distance
-
-    if (np.asarray(corr.weight) > 0).sum() < 50:
-        raise NotHumanoidError(f"only {(np.asarray(corr.weight) > 0).sum()} reliable body correspondences: "
-                               "the character does not look like a humanoid to the body network")
-    fit = fit_to_character(body, vertices, faces, corr.char_index, corr.face_id, corr.bary, corr.weight)
-    h = float(np.ptp(np.asarray(vertices)[:, 1]))
-    cd = chamfer_distance(fit.vertices(body), vertices) / h ** 2
-    fit.stats["chamfer_height_norm"] = float(cd)
-    if not np.isfinite(cd) or cd > NOT_HUMANOID_CHAMFER:
-        why = "" if corr.method == "network" else f" (correspondences came from the {corr.method})"
-        raise NotHumanoidError(f"the proxy body cannot be fitted to this character (height-normalised Chamfer "
-                               f"{cd:.2e} > {NOT_HUMANOID_CHAMFER:.0e}): it does not look like a humanoid{why}")
+    w = corr.weight
+    check_pairs(w)
+    fit = fit_to_character(body, vertices, faces, np.arange(len(w)), corr.face_id, corr.bary, w)
+    cd = fit_chamfer(fit.vertices(body), vertices)
+    fit.stats["chamfer_height_norm"] = cd
+    check_fit(cd, corr.method)
     return fit
 
-
-SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
 QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
            "standard": dict(),
            "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
-
-
-ARM_PARTS = (16, 17, 18, 19, 20, 21, 22, 23)
-
-
-def corr_parts(corr: GarmentCorrespondence, body) -> np.ndarray:
-    """(N,) SMPL part of each garment vertex's proxy point (its face's dominant corner)."""
-    return np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
-
-
-def arm_coverage(corr: GarmentCorrespondence, body) -> float:
-    """Share of garment vertices whose proxy point lies on an arm (shoulder joint and below)."""
-    return float(np.isin(corr_parts(corr, body), ARM_PARTS).mean())
-
-
-UPPER_PARTS = (6, 9, 12, 13, 14, 15) + ARM_PARTS   # spine2 and above
-WAIST_BAND = 0.03        # m below the garment's highest open edge that counts as its waistband
-WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth can still slide
-
-
-def waistband(vertices, faces, corr: GarmentCorrespondence, body) -> np.ndarray:
-    """Vertex ids of a bottom's waistband (trousers, shorts, skirts: < 5 % of the garment on the
-    upper body): its open-edge vertices within WAIST_BAND of the highest one. Empty for other
-    garments (shoulders hold tops and dresses up)."""
-    from .solve.register.geom import boundary_vertices
-
-    if np.isin(corr_parts(corr, body), UPPER_PARTS).mean() >= 0.05:
-        return np.zeros(0, dtype=np.int64)
-    bnd = np.nonzero(boundary_vertices(np.asarray(faces), len(vertices)))[0]
-    if len(bnd) == 0:
-        return bnd
-    y = np.asarray(vertices)[bnd, 1]
-    return np.sort(bnd[y >= y.max() - WAIST_BAND])
-
-
-def outfit_waistbands(outfit: dict, garments: list, corr: GarmentCorrespondence | None, body) -> np.ndarray:
-    """Waistband vertex ids (outfit numbering) of every bottom in the outfit (see :func:`waistband`)."""
-    if corr is None:
-        return np.zeros(0, np.int64)
-    out = [np.zeros(0, np.int64)]
-    for g, a, b in zip(garments, outfit["offsets"][:-1], outfit["offsets"][1:]):
-        sub = GarmentCorrespondence(corr.face_id[a:b], corr.bary[a:b], corr.confidence[a:b], corr.method)
-        out.append(a + waistband(g.vertices, g.faces, sub, body))
-    return np.concatenate(out)
-
-
-def sewing_pose(body, params: dict) -> dict:
-    """The fitted inside-garment pose with both upper arms raised to horizontal.
-
-    Used only to sew box-mesh garments that cover no arm (shorts, skirts, sleeveless dresses):
-    their flat panels are as wide as the pattern, so A-posed arms start inside them and the
-    sewn waistband would close around the hands.
-    """
-    from scipy.spatial.transform import Rotation
-
-    pose = np.array(params["pose"], dtype=np.float64)
-    out = body.forward(pose, params["betas"], params["transl"])
-    J, T = out.joints, out.transforms
-    left = Rotation.from_rotvec(pose[0]).apply([1.0, 0.0, 0.0])
-    left[1] = 0.0
-    left /= max(np.linalg.norm(left), 1e-9)
-    for sh, el, side in ((16, 18, 1.0), (17, 19, -1.0)):
-        u = J[el] - J[sh]
-        u /= max(np.linalg.norm(u), 1e-9)
-        t = side * left
-        axis = np.cross(u, t)
-        ang = np.arctan2(np.linalg.norm(axis), float(u @ t))
-        dR = Rotation.from_rotvec(axis / max(np.linalg.norm(axis), 1e-12) * ang).as_matrix()
-        Gp = T[body.parents[sh]][:3, :3]
-        R = Gp.T @ dR @ Gp @ Rotation.from_rotvec(pose[sh]).as_matrix()
-        pose[sh] = Rotation.from_matrix(R).as_rotvec()
-    return dict(params, pose=pose)
 
 
 def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
@@ -284,7 +156,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     F = outfit["faces"]
     repair = repair_box_mesh_rest(outfit["vertices"], F)
     start = gfit.params()
-    raised = repair.rest_triangles is not None and gcorr is not None and arm_coverage(gcorr, body) < 0.02
+    raised = repair.rest_triangles is not None and gcorr is not None and arm_coverage(gcorr, body) < RAISE_ARMS_MAX_ARM_SHARE
     if raised:
         start = sewing_pose(body, start)
     seq = make_transition(body, start, cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
@@ -304,7 +176,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
                          **QUALITY[opts.quality])
     # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
     # on a slim character slides down the legs
-    waist = outfit_waistbands(outfit, garments, gcorr, body)
+    waist = outfit_waistbands(outfit["offsets"], garments, gcorr, body)
     pins = None
     if len(waist):
         pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
@@ -341,7 +213,7 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
                  for gi, g in enumerate(garments) for p in g.piece_names}
     copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
-    waist = outfit_waistbands(outfit, garments, gcorr, body)
+    waist = outfit_waistbands(outfit["offsets"], garments, gcorr, body)
     res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,

@@ -195,7 +195,8 @@ def test_late_soft_pins_and_weightless_frames():
 
 def test_waistband_only_for_bottoms():
     from sdk.body import load_default_body
-    from sdk.stages import garment_correspondence, waistband
+    from sdk.solve.waistband import waistband
+    from sdk.stages import garment_correspondence
     from sdk.solve.register.synthetic import make_garment
 
     body = load_default_body()

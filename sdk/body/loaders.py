@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import ModelFileError, UnsafeModelFileError
 from .model import BodyModel
 from .schema import BODY_SCHEMA, check_body_arrays
+from .parts import SMPL_JOINT_NAMES
 
 DEFAULT_BODY_PATH = Path(__file__).resolve().parent.parent / "models" / "proxy_body.npz"
 
@@ -109,13 +110,6 @@ def _from_baked(arrays: dict, src: str) -> BodyModel:
 
 # ---- SMPL ---------------------------------------------------------------------------------
 
-SMPL_JOINT_NAMES = ["pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee",
-                    "spine2", "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot",
-                    "neck", "left_collar", "right_collar", "head", "left_shoulder",
-                    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-                    "left_hand", "right_hand"]
-
-
 def _dense(x, name: str, src: str) -> np.ndarray:
     if hasattr(x, "toarray"):
         x = x.toarray()
@@ -156,7 +150,7 @@ def _from_smpl(d: dict, src: str) -> BodyModel:
         posedirs = _dense(d["posedirs"], "posedirs", src)
     Jt = Jreg @ v
     Jsd = np.einsum("jv,vcb->jcb", Jreg, sd)
-    names = SMPL_JOINT_NAMES[:J] if J <= len(SMPL_JOINT_NAMES) else [f"joint{i}" for i in range(J)]
+    names = list(SMPL_JOINT_NAMES[:J]) if J <= len(SMPL_JOINT_NAMES) else [f"joint{i}" for i in range(J)]
     part = np.argmax(W, axis=1).astype(np.uint8) if J <= 255 else None
     return BodyModel(v_template=v, shapedirs=sd, J_template=Jt, J_shapedirs=Jsd, weights=W,
                      parents=parents, faces=faces, joint_names=names, posedirs=posedirs,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,8 +22,9 @@ from ..geometry import SurfaceIndex
 from ..render import Renderer, fit_rig
 from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
-from ..results import hash_arrays, load_result, save_result
+from ..results import hash_arrays
 from .noise_filter import noise_filter
+from .types import BodyCorrespondence  # noqa: F401  (re-exported: the result type)
 
 DEFAULT_MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models",
                                   "body_corr.onnx")
@@ -60,42 +61,6 @@ class BodyCorrOptions:
     side_vote: bool = True
     vote_whole_limb: bool = True
     filter_relative: bool = False
-
-
-@dataclass
-class BodyCorrespondence:
-    """Per character vertex (N): the matched proxy surface point and how far to trust it.
-
-    face_id (N,) i64 and bary (N,3) f64: proxy surface point (docs/contracts.md);
-    canonical (N,3) f64: that point in the proxy's canonical space (metres);
-    predicted (N,3) f64: the network's canonical coordinate before snapping (metres);
-    part (N,) u8: predicted sided SMPL-24 part; side_prob (N,) P(character's left);
-    confidence (N,) in [0,1]; seen (N,) bool: visible in >= 1 view (else filled by diffusion);
-    valid (N,) bool: kept by the noise filter (and seen); energy (N,): last filter energy.
-    """
-
-    face_id: np.ndarray
-    bary: np.ndarray
-    canonical: np.ndarray
-    predicted: np.ndarray
-    part: np.ndarray
-    side_prob: np.ndarray
-    confidence: np.ndarray
-    seen: np.ndarray
-    valid: np.ndarray
-    energy: np.ndarray
-    n_views: int = 0
-    filter_kept: list = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
-    model: str = ""
-    options: dict = field(default_factory=dict)
-
-    def save(self, path: str, key: str | None = None) -> str:
-        return save_result(self, path, key)
-
-    @classmethod
-    def load(cls, path: str) -> "BodyCorrespondence":
-        return load_result(cls, path)
 
 
 class BodyCorrModel:

@@ -26,16 +26,17 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InvalidMeshError, ModelFileError
 from ..geometry import SurfaceIndex
-from ..results import load_result, save_result
+from ..results import hash_arrays
 from .features import input_features, normalize_positions
 from .operators import OperatorOptions, SpectralOperators, compute_operators
+from .types import GarmentCorrespondence  # noqa: F401  (re-exported: the result type)
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "garment_corr.onnx"
 INPUT_NAMES = ("features", "mass", "evals", "evecs", "grad_idx", "grad_wx", "grad_wy")
@@ -58,45 +59,6 @@ class GarmentCorrOptions:
     detect_facing: bool = True
     cache_dir: str | None = None
     threads: int | None = None
-
-
-@dataclass
-class GarmentCorrespondence:
-    """Per garment vertex (N = number of input vertices, input order kept).
-
-    face_id (N,) int64   proxy face of the surface point
-    bary (N,3) f64       barycentrics in that face
-    uv (N,2) f64         proxy UV of the surface point (through faces_uv, so seams are safe)
-    canonical (N,3) f64  network output: canonical proxy coordinate (m)
-    surface_point (N,3)  the projection of ``canonical`` onto the canonical proxy surface (m)
-    part (N,) int64      proxy part (24-joint layout) of the surface point
-    part_pred (N,) int64 the part head's own argmax
-    confidence (N,) f64  in [0,1]: part probability x exp(-residual / 3 cm)
-    facing str           "as_given" or "turned_180" (the evaluation that was kept)
-    facing_scores dict   method used and the two evaluations' facing votes / scores
-    timings dict         seconds per step
-    model str            model file name
-    """
-
-    face_id: np.ndarray
-    bary: np.ndarray
-    uv: np.ndarray
-    canonical: np.ndarray
-    surface_point: np.ndarray
-    part: np.ndarray
-    part_pred: np.ndarray
-    confidence: np.ndarray
-    facing: str = "as_given"
-    facing_scores: dict = field(default_factory=dict)
-    timings: dict = field(default_factory=dict)
-    model: str = ""
-
-    def save(self, path: str, key: str | None = None) -> str:
-        return save_result(self, path, key=key)
-
-    @classmethod
-    def load(cls, path: str) -> "GarmentCorrespondence":
-        return load_result(cls, path)
 
 
 class GarmentCorrModel:
@@ -143,7 +105,7 @@ class GarmentCorrModel:
 
 
 _MODELS: dict[tuple, GarmentCorrModel] = {}
-_INDEX: dict[int, SurfaceIndex] = {}
+_INDEX: dict[str, SurfaceIndex] = {}
 
 
 def load_model(path: str | os.PathLike | None = None, threads: int | None = None) -> GarmentCorrModel:
@@ -156,7 +118,8 @@ def load_model(path: str | os.PathLike | None = None, threads: int | None = None
 
 
 def _canonical_index(body) -> SurfaceIndex:
-    k = id(body)
+    # keyed by content, not id(body): a new body at a reused address must not get an old index
+    k = hash_arrays(np.asarray(body.canonical), np.asarray(body.faces))
     if k not in _INDEX:
         _INDEX[k] = SurfaceIndex.build(body.canonical, body.faces)
     return _INDEX[k]

@@ -1,0 +1,47 @@
+"""Waistband of a bottom garment: the open-edge vertices the cloth solver holds at the waist.
+
+Bottoms (trousers, shorts, skirts) are held at the waist as a waistband or belt would hold
+them: without it a loose waist on a slim character slides down the legs. Tops and dresses need
+no hold (the shoulders carry them). Units: metres, y-up.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..body.parts import UPPER_PARTS
+
+WAIST_BAND = 0.03        # m below the garment's highest open edge that counts as its waistband
+WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth can still slide
+#: a garment with less than this share of its vertices on the upper body is a bottom
+BOTTOM_MAX_UPPER_SHARE = 0.05
+
+
+def corr_parts(corr, body) -> np.ndarray:
+    """(N,) SMPL part of each garment vertex's proxy point (its face's dominant corner)."""
+    return np.asarray(body.vertex_part24)[np.asarray(body.faces)[corr.face_id, np.argmax(corr.bary, 1)]]
+
+
+def waistband(vertices, faces, corr, body) -> np.ndarray:
+    """Vertex ids of a bottom's waistband (trousers, shorts, skirts: < 5 % of the garment on the
+    upper body): its open-edge vertices within WAIST_BAND of the highest one. Empty for other
+    garments (shoulders hold tops and dresses up). ``corr``: its GarmentCorrespondence."""
+    from .register.geom import boundary_vertices
+
+    if np.isin(corr_parts(corr, body), UPPER_PARTS).mean() >= BOTTOM_MAX_UPPER_SHARE:
+        return np.zeros(0, dtype=np.int64)
+    bnd = np.nonzero(boundary_vertices(np.asarray(faces), len(vertices)))[0]
+    if len(bnd) == 0:
+        return bnd
+    y = np.asarray(vertices)[bnd, 1]
+    return np.sort(bnd[y >= y.max() - WAIST_BAND])
+
+
+def outfit_waistbands(offsets, garments: list, corr, body) -> np.ndarray:
+    """Waistband vertex ids (outfit numbering) of every bottom in an outfit whose garment i owns
+    vertices offsets[i]..offsets[i+1] (see :func:`waistband`); empty without a correspondence."""
+    if corr is None:
+        return np.zeros(0, np.int64)
+    out = [np.zeros(0, np.int64)]
+    for g, a, b in zip(garments, offsets[:-1], offsets[1:]):
+        out.append(a + waistband(g.vertices, g.faces, corr.subset(a, b), body))
+    return np.concatenate(out)
