@@ -36,8 +36,8 @@ def rig_garments(result) -> tuple[list, dict, str]:
         skin = transfer_weights(allv, allf, ch.vertices, ch.faces, W, sk.joint_names, source="character")
         skeleton = {"names": sk.joint_names, "parents": sk.joint_parents, "world": sk.joint_world_rest}
     else:
-        body = result.state["body"]
-        fit = result.state["character_fit"]
+        body = result.body
+        fit = result.character_fit
         out = body.forward(fit.theta_b, fit.beta_b, fit.transl, fit.d, fit.s)
         W = sp.csr_matrix(body.weights)
         skin = transfer_weights(allv, allf, out.vertices, body.faces, W, list(body.joint_names), source="proxy")
@@ -64,7 +64,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     os.makedirs(out_dir, exist_ok=True)
     ch = result.character.mesh
     stem = stem or f"{'+'.join(g.mesh.name for g in result.garments)}_on_{ch.name}"
-    outputs = {}
+    outputs, fallbacks = {}, []
     meshes = [replace(g.mesh, frame=ch.frame) for g in result.garments]
     if "obj" in formats:
         for i, (m, v) in enumerate(zip(meshes, result.vertices)):
@@ -75,7 +75,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
         if rigged:
             skins, skeleton, src = rig_garments(result)
             if src == "proxy":
-                result.log.fallbacks.append("rig: character has no skin; garment skinned to the fitted proxy skeleton")
+                fallbacks.append("rig: character has no skin; garment skinned to the fitted proxy skeleton")
         parts = []
         if rigged and ch.skin is not None:
             P = ch.frame.to_file(ch.vertices)
@@ -98,7 +98,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     if preview:
         p = preview if isinstance(preview, str) else os.path.join(out_dir, f"{stem}.preview.png")
         outputs["preview"] = save_png(render_preview(result), p)
-    manifest = result.manifest(outputs)
+    manifest = result.manifest(outputs, fallbacks)
     mp = os.path.join(out_dir, f"{stem}.result.json")
     outputs["manifest"] = mp
     manifest["outputs"] = outputs
@@ -109,8 +109,8 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
 def render_preview(result, size: int = 320) -> np.ndarray:
     """Row 1: the garments as given, around the proxy fitted inside them (what the SDK understood).
     Row 2: the dressed character."""
-    body = result.state["body"]
-    gfit = result.state["garment_fit"]
+    body = result.body
+    gfit = result.garment_fit
     proxy_in = gfit.vertices(body)
     before = [(proxy_in, body.faces, BODY_RGB)] + [
         (g.vertices, g.faces, GARMENT_RGB[i % len(GARMENT_RGB)]) for i, g in enumerate(result.garments)]

@@ -1,18 +1,15 @@
-"""The dressing pipeline: pure stages, cached on disk by content hashes.
-
-    garment ─► garment_corr ─► garment_fit (θc, βc) ─┐
-    character ─► body_corr ─► character_fit (θb, βb, d, s) ─► transition ─► cloth ─► outputs
-
-Each stage's cache key hashes its inputs and options, so a garment's correspondence and fit are
-reused for every character (and a character's for every garment), and ``resize`` or a material
-change re-runs only the cloth stage. Several garments are dressed together in one simulation,
-in layer order (inner first), around one proxy fitted inside all of them.
+"""The dressing pipeline: :func:`dress` and :func:`resize` run the stage graph of
+:mod:`sdk.graph` (docs/architecture.md), each stage cached on disk under a key derived from
+everything it reads, so a garment's correspondence and fit are reused for every character (and
+a character's for every garment), and ``resize`` or a material change re-runs only the cloth
+stage. Several garments are dressed together in one simulation, in layer order (inner first),
+around one proxy fitted inside all of them.
 """
 from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,7 +17,6 @@ from . import __version__
 from .cache import Progress, StageCache, StageLog, default_cache_dir
 from .errors import OptionsError
 from .io import Character, Garment
-from .results import hash_arrays
 
 
 @dataclass
@@ -75,7 +71,8 @@ class DressResult:
     vertices: dressed positions per garment (N_i,3), internal frame (metres, y-up);
     character: the input character; log: per-stage timings, cache hits, keys, fallbacks;
     metrics: interpenetration ratio against the character, strain, etc.;
-    state: the cached stage results (for resize and rig transfer).
+    garment_corr, garment_fit, body_corr, character_fit, cloth: the stage results;
+    cloth_key: the cloth result's cache key; body: the proxy body; options: the options used.
     """
 
     garments: list
@@ -83,119 +80,77 @@ class DressResult:
     character: Character
     log: StageLog
     metrics: dict
-    state: dict
+    garment_corr: object
+    garment_fit: object
+    body_corr: object
+    character_fit: object
+    cloth: object
+    cloth_key: str
+    body: object
+    options: DressOptions
+    # stage results of this process ((stage, key) -> result): a resize reuses them without a disk cache
+    memory: dict = field(default_factory=dict, repr=False)
 
     def meshes(self):
         """The dressed garments as :class:`sdk.mesh.Mesh` (input meshes with new positions)."""
         return [g.mesh.with_vertices(v) for g, v in zip(self.garments, self.vertices)]
 
-    def manifest(self, outputs: dict | None = None) -> dict:
+    def manifest(self, outputs: dict | None = None, fallbacks=()) -> dict:
+        """The result manifest (schemas/result.schema.json); ``fallbacks``: extra ones of the
+        outputs (e.g. the rig's), added without changing the result."""
         return {"ok": True, "sdk_version": __version__,
                 "character": self.character.mesh.source or self.character.mesh.name,
                 "garments": [g.mesh.source or g.mesh.name for g in self.garments],
                 "outputs": outputs or {}, "timings_s": {k: round(v, 3) for k, v in self.log.timings_s.items()},
                 "cache": dict(self.log.cache), "metrics": self.metrics,
-                "fallbacks": list(self.log.fallbacks), "warnings": list(self.log.warnings)}
-
-
-# ----------------------------------------------------------------------------- stages
-
-def combine_garments(garments: list) -> dict:
-    """Concatenate garments into one simulation mesh (vertex/face offsets, pieces, layers)."""
-    V, F, piece, layer, names, offs = [], [], [], [], [], [0]
-    pbase = 0
-    for gi, g in enumerate(garments):
-        V.append(g.vertices)
-        F.append(g.faces + offs[-1])
-        piece.append(g.piece + pbase)
-        layer.append(g.layer)
-        names += [f"{g.mesh.name}:{n}" for n in g.piece_names]
-        pbase += len(g.piece_names)
-        offs.append(offs[-1] + len(g.vertices))
-    return {"vertices": np.concatenate(V), "faces": np.concatenate(F), "piece": np.concatenate(piece),
-            "layer": np.concatenate(layer), "piece_names": names, "offsets": offs}
+                "fallbacks": list(self.log.fallbacks) + list(fallbacks), "warnings": list(self.log.warnings)}
 
 
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
                memory: dict | None = None, resize_from=None) -> DressResult:
-    """Run (or load from the cache) every stage; see the module docstring.
+    """Run (or load from the cache) the stage graph on one outfit and one character.
 
     memory: stage results of an earlier run in this process ((stage, key) -> result), so a
     resize reuses them even without a disk cache.
-    resize_from: (cloth key, ClothResult) of an earlier drape of the same pair: the cloth stage
-    then re-settles that drape at the new size instead of re-running the transition.
+    resize_from: (cloth key, ClothResult) of an earlier drape of the same pair: the graph then
+    ends in ``cloth_resize`` (re-settle that drape at the new size) instead of ``cloth``.
     """
-    from . import stages
+    from . import graph
+    from .stages import CharacterColliders, Outfit, dressing_metrics
 
     opts = options.validate()
     log = StageLog()
-    prog = Progress(opts.quiet)
-    cache = StageCache(opts.cache_dir, log, prog, memory)
+    cache = StageCache(opts.cache_dir, log, Progress(opts.quiet), memory)
     if body is None:
         from .body import load_default_body
 
         body = load_default_body()
     t_all = time.perf_counter()
-    outfit = combine_garments(garments)
-
-    gkey = hash_arrays(outfit["vertices"], outfit["faces"], stages.garment_model_id(opts.correspondence))
-    gcorr = cache.run("garment_corr", gkey, stages.GarmentCorrespondence,
-                      lambda: stages.garment_correspondence(outfit["vertices"], outfit["faces"], body,
-                                                            opts.correspondence))
-    if gcorr.method != "network" and opts.correspondence == "auto":
-        log.fallbacks.append(f"garment correspondence: {gcorr.method}")
-    from .solve.register import CharacterFitOptions, GarmentFitOptions
-
-    # the fits' default options are part of their keys: retuned defaults invalidate old results
-    fkey = hash_arrays(gkey, "fit_inside_v2", asdict(GarmentFitOptions()), asdict(GarmentFitOptions.box_mesh()))
-    gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
-                     lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
-
-    ckey = hash_arrays(character.vertices, character.faces, stages.body_model_id(opts.correspondence))
-    bcorr = cache.run("body_corr", ckey, stages.BodyCorrespondence,
-                      lambda: stages.body_correspondence(character.vertices, character.faces, body,
-                                                         opts.correspondence))
-    if bcorr.method != "network" and opts.correspondence == "auto":
-        log.fallbacks.append(f"body correspondence: {bcorr.method}")
-    cfkey = hash_arrays(ckey, "fit_character_v2", asdict(CharacterFitOptions()))
-    cfit = cache.run("character_fit", cfkey, stages.ProxyDFit,
-                     lambda: stages.fit_character(character.vertices, character.faces, bcorr, body))
-
-    # per-character collider structures, shared by the drape, a later resize and the metrics
-    sdf_key = hash_arrays(ckey, "character_sdf_v1")
-    colliders = cache.memory.setdefault(("colliders", sdf_key), stages.CharacterColliders(
-        character, lambda: cache.run("character_sdf", sdf_key, stages.CharacterSDF,
-                                     lambda: stages.CharacterSDF.build(character))))
-    materials = [g.material if opts.material is None else opts.material for g in garments]
-    clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
-                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
-                         "static": opts.static_frames, "char_frames": opts.character_frames,
-                         "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
-    if resize_from is None:
-        cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
-                                               gcorr, colliders))
-    else:
-        prev_key, prev = resize_from
-        clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
-        cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
-                                                        colliders, gcorr))
+    outfit = Outfit.combine(garments)
+    inp = graph.Inputs.make(outfit, character, body, opts, resize_from)
+    runner = graph.Runner(inp, cache)
+    res = runner.run()
+    last = "cloth_resize" if resize_from is not None else "cloth"
+    gcorr, bcorr, cloth = res["garment_corr"], res["body_corr"], res[last]
+    for what, corr in (("garment", gcorr), ("body", bcorr)):
+        if corr.method != "network" and opts.correspondence == "auto":
+            log.fallbacks.append(f"{what} correspondence: {corr.method}")
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
                             f"sewn on the fitted proxy for {r['sew_frames']} frames before the transition"
                             + (" (arms raised: the garment covers no arm)" if r.get("arms_raised") else ""))
     log.timings_s["total"] = time.perf_counter() - t_all
-    V = cloth.vertices
-    verts = [V[a:b] for a, b in zip(outfit["offsets"][:-1], outfit["offsets"][1:])]
-    metrics = stages.dressing_metrics(verts, garments, character, cloth, colliders)
-    metrics["character_fit_chamfer"] = cfit.stats.get("chamfer_height_norm")
-    metrics["proxy_outside_garment"] = gfit.stats.get("proxy_outside")
-    return DressResult(garments=garments, vertices=verts, character=character, log=log, metrics=metrics,
-                       state={"garment_corr": gcorr, "garment_fit": gfit, "body_corr": bcorr,
-                              "character_fit": cfit, "cloth": cloth, "cloth_key": clkey, "body": body,
-                              "memory": cache.memory, "options": opts})
+    verts = outfit.split(cloth.vertices)
+    # the character's inside tester is shared by the metrics of every garment dressed on it
+    colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(character))
+    metrics = dressing_metrics(verts, outfit.garments, character, colliders)
+    metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
+    metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
+    return DressResult(garments=list(garments), vertices=verts, character=character, log=log, metrics=metrics,
+                       garment_corr=gcorr, garment_fit=res["garment_fit"], body_corr=bcorr,
+                       character_fit=res["character_fit"], cloth=cloth, cloth_key=runner.keys[last], body=body,
+                       options=opts, memory=cache.memory)
 
 
 def _as_garments(garments) -> list:
@@ -209,10 +164,6 @@ def _as_garments(garments) -> list:
         if not isinstance(g, Garment):
             raise OptionsError(f"garments[{i}]: expected a path or an sdk.io.Garment, got {type(g).__name__}")
         out.append(g)
-    # layer order: explicit layer ids win, else list order (inner first)
-    if len(out) > 1 and all(int(g.layer.max()) == 0 for g in out):
-        for i, g in enumerate(out):
-            g.layer = np.full(len(g.vertices), i, dtype=np.int64)
     return out
 
 
@@ -240,7 +191,7 @@ def resize(result: DressResult, size, options: DressOptions | None = None, full:
     """
     from dataclasses import replace
 
-    opts = replace(options or result.state["options"], size=size)
-    warm = None if full else (result.state["cloth_key"], result.state["cloth"])
-    return run_stages(result.garments, result.character, opts, body=result.state["body"],
-                      memory=result.state["memory"], resize_from=warm)
+    opts = replace(options or result.options, size=size)
+    warm = None if full else (result.cloth_key, result.cloth)
+    return run_stages(result.garments, result.character, opts, body=result.body, memory=result.memory,
+                      resize_from=warm)

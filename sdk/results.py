@@ -34,6 +34,38 @@ def hash_arrays(*items) -> str:
     return h.hexdigest()[:20]
 
 
+def file_id(path) -> str:
+    """Content id of a file a stage reads, for cache keys: its name and a hash of its bytes (a
+    retrained model of the same size must not hit results of the old one; ~30 ms for the 10 MB
+    body model). A missing file has its own id, so creating it later misses."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        return f"{os.path.basename(path)}:missing"
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return f"{os.path.basename(path)}:{h.hexdigest()[:16]}"
+
+
+def content_id(obj, skip: tuple = ("source",)) -> str:
+    """Content hash of a dataclass of arrays (e.g. a body model), field by field; ``skip`` names
+    fields that say where it came from rather than what it is. Sparse matrices hash their
+    dense-free parts (format, shape, data, indices)."""
+    items = []
+    for f in dataclasses.fields(obj):
+        if f.name in skip:
+            continue
+        v = getattr(obj, f.name)
+        if hasattr(v, "tocsr"):
+            c = v.tocsr()
+            v = [c.shape, hash_arrays(c.data, c.indices, c.indptr)]
+        elif isinstance(v, dict):
+            v = {k: (hash_arrays(x) if isinstance(x, np.ndarray) else x) for k, x in v.items()}
+        items += [f.name, v]
+    return hash_arrays(*items)
+
+
 def save_result(result, path: str, key: str | None = None) -> str:
     """Write a result dataclass to ``path`` (.npz) atomically; returns the path."""
     from .io.atomic import write_bytes_atomic

@@ -1,17 +1,28 @@
-"""Stage functions of the pipeline: thin, pure wrappers that pick the method, call the stage
-module and return a cacheable result. ``sdk.pipeline`` chains and caches them."""
+"""The pipeline's stage functions and the typed values they pass each other.
+
+Each ``*_stage`` function is pure: it reads its inputs (meshes, the proxy body, the results of
+the stages it consumes) and its options dataclass, and returns a cacheable result. The graph
+(:mod:`sdk.graph`) declares which stage consumes which, derives their cache keys and runs them.
+The geometry they call lives in the modules named for it: ``sdk.correspond`` (correspondences),
+``sdk.solve.register`` (fits), ``sdk.solve.humanoid``, ``sdk.solve.waistband``,
+``sdk.solve.sewing``, ``sdk.solve.transition`` and ``sdk.solve.cloth``.
+Units: metres, y-up.
+"""
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .correspond.baseline import character_nearest_proxy, garment_nearest_proxy
 from .correspond.types import BodyCorrespondence, GarmentCorrespondence
-from .solve.cloth import ClothResult  # noqa: F401
+from .errors import OptionsError
+from .solve.cloth import ClothOptions, ClothResult, Pins, simulate
+from .solve.cloth.rest import RestRepair, repair_box_mesh_rest
 from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
-from .solve.register import ProxyDFit, ProxyFit, fit_inside_garment, fit_to_character  # noqa: F401
+from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
+                             fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
 from .solve.waistband import WAIST_COMPLIANCE, outfit_waistbands
 
@@ -19,24 +30,62 @@ MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
 GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
 BODY_MODEL = os.path.join(MODELS, "body_corr.onnx")
 
-
-def _file_id(path: str) -> str:
-    """Content id of a model file for cache keys (a retrained model of the same size must not
-    hit results of the old one); ~30 ms for the 10 MB body model."""
-    import hashlib
-
-    if not os.path.exists(path):
-        return f"{os.path.basename(path)}:missing"
-    with open(path, "rb") as f:
-        return f"{os.path.basename(path)}:{hashlib.sha256(f.read()).hexdigest()[:16]}"
+# solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
+QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
+           "standard": dict(),
+           "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
+RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)
 
 
-def garment_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(GARMENT_MODEL)
+# ----------------------------------------------------------------------------- values
 
+@dataclass(frozen=True)
+class Outfit:
+    """Garments concatenated into one simulation mesh, inner layer first.
 
-def body_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(BODY_MODEL)
+    vertices (N,3) m and faces (F,3) of all garments; piece (N,) and layer (N,) per vertex
+    (outfit numbering: explicit layer ids win, else list order); piece_names ("garment:piece");
+    offsets (G+1,): garment i owns vertices offsets[i]..offsets[i+1]. The garments are not
+    modified.
+    """
+
+    garments: tuple
+    vertices: np.ndarray
+    faces: np.ndarray
+    piece: np.ndarray
+    layer: np.ndarray
+    piece_names: tuple
+    offsets: tuple
+
+    @classmethod
+    def combine(cls, garments) -> "Outfit":
+        garments = tuple(garments)
+        by_order = len(garments) > 1 and all(int(g.layer.max()) == 0 for g in garments)
+        V, F, piece, layer, names, offs = [], [], [], [], [], [0]
+        for i, g in enumerate(garments):
+            V.append(g.vertices)
+            F.append(g.faces + offs[-1])
+            piece.append(g.piece + len(names))
+            layer.append(np.full(len(g.vertices), i, np.int64) if by_order else g.layer)
+            names += [f"{g.mesh.name}:{n}" for n in g.piece_names]
+            offs.append(offs[-1] + len(g.vertices))
+        return cls(garments=garments, vertices=np.concatenate(V), faces=np.concatenate(F),
+                   piece=np.concatenate(piece), layer=np.concatenate(layer), piece_names=tuple(names),
+                   offsets=tuple(offs))
+
+    def split(self, vertices) -> list:
+        """Per-garment rows of an (N,...) array in outfit numbering."""
+        return [vertices[a:b] for a, b in zip(self.offsets[:-1], self.offsets[1:])]
+
+    def piece_materials(self, materials) -> dict:
+        """{piece name: material spec}: a garment's own per-piece materials, else its material."""
+        return {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
+                for gi, g in enumerate(self.garments) for p in g.piece_names}
+
+    def key_items(self) -> list:
+        """What the cloth stage reads of the outfit, for its cache key."""
+        return [self.vertices, self.faces, self.piece, self.layer, list(self.piece_names), list(self.offsets),
+                [g.materials for g in self.garments]]
 
 
 @dataclass
@@ -50,10 +99,10 @@ class CharacterSDF:
     h: float
 
     @classmethod
-    def build(cls, character) -> "CharacterSDF":
+    def build(cls, character, voxel: float = ClothOptions.character_sdf_voxel) -> "CharacterSDF":
         from .solve.cloth import character_sdf
 
-        g = character_sdf(character.vertices, character.faces)
+        g = character_sdf(character.vertices, character.faces, voxel)
         return cls(phi=g.phi, origin=g.origin, h=g.h)
 
     def grid(self):
@@ -62,22 +111,53 @@ class CharacterSDF:
         return VoxelSDF.from_grid(self.phi, self.origin, self.h)
 
 
-class CharacterColliders:
-    """What every garment dressed on one character reuses, made on first use: the cloth
-    solver's signed-distance grid (``load_sdf``: a function returning a :class:`CharacterSDF`,
-    e.g. through the stage cache) and the inside tester of the metrics (memory only)."""
+@dataclass
+class ClothScene:
+    """The cloth problem of one outfit, built once and shared by :func:`drape` and
+    :func:`settle_resized`: rest shape (the outfit's vertices), faces, pieces and layers,
+    per-piece materials and solver effort (``options``), the box-mesh rest repair, and the
+    waistband vertices held at the body (outfit numbering)."""
 
-    def __init__(self, character, load_sdf=None):
-        self._character = character
-        self._load_sdf = load_sdf or (lambda: CharacterSDF.build(character))
-        self._sdf = None
-        self._inside = None
+    outfit: Outfit
+    repair: RestRepair
+    options: ClothOptions
+    waist: np.ndarray
 
     @property
-    def sdf(self):
-        if self._sdf is None:
-            self._sdf = self._load_sdf().grid()
-        return self._sdf
+    def box_mesh(self) -> bool:
+        return self.repair.rest_triangles is not None
+
+    @classmethod
+    def build(cls, outfit: Outfit, materials, size, quality: str, gcorr, body,
+              solver: ClothOptions | None = None) -> "ClothScene":
+        base = solver or ClothOptions()
+        copts = replace(base, material=materials[0], piece_materials=outfit.piece_materials(materials), resize=size,
+                        **QUALITY[quality])
+        # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
+        # on a slim character slides down the legs
+        waist = outfit_waistbands(outfit.offsets, outfit.garments, gcorr, body)
+        return cls(outfit=outfit, repair=repair_box_mesh_rest(outfit.vertices, outfit.faces), options=copts,
+                   waist=waist)
+
+    def simulate(self, start, seq, weightless_frames: int = 0, pin_start: int = 0) -> ClothResult:
+        """Run the solver from ``start`` (N,3) m along the body sequence ``seq``."""
+        o = self.outfit
+        pins = (Pins(self.waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=pin_start)
+                if len(self.waist) else None)
+        res = simulate(start, o.faces, o.vertices, seq, replace(self.options, weightless_frames=weightless_frames),
+                       face_piece=o.piece[o.faces[:, 0]], face_layer=o.layer[o.faces[:, 0]],
+                       piece_names=list(o.piece_names), rest_triangles=self.repair.rest_triangles, pins=pins)
+        res.info["waistband_vertices"] = int(len(self.waist))
+        return res
+
+
+class CharacterColliders:
+    """What the metrics of every garment dressed on one character reuse (memory only, made on
+    first use): the inside tester of the character mesh."""
+
+    def __init__(self, character):
+        self._character = character
+        self._inside = None
 
     @property
     def inside(self):
@@ -87,144 +167,173 @@ class CharacterColliders:
         return self._inside
 
 
-def garment_correspondence(vertices, faces, body, method: str = "auto") -> GarmentCorrespondence:
+# ----------------------------------------------------------------------------- stage options
+
+@dataclass(frozen=True)
+class CorrespondenceStageOptions:
+    """method: "auto" (the network; nearest-point fallback when its file is missing) or
+    "nearest"; net: the network's own options (GarmentCorrOptions / BodyCorrOptions, defaults
+    included in the key)."""
+
+    method: str
+    net: object
+
+    def validate(self) -> "CorrespondenceStageOptions":
+        if self.method not in ("auto", "nearest"):
+            raise OptionsError(f"options.correspondence: must be 'auto' or 'nearest', got {self.method!r}")
+        return self
+
+
+@dataclass(frozen=True)
+class GarmentFitStageOptions:
+    """The inside-garment fit's options for ordinary garments and for box meshes."""
+
+    default: GarmentFitOptions = field(default_factory=GarmentFitOptions)
+    box_mesh: GarmentFitOptions = field(default_factory=GarmentFitOptions.box_mesh)
+
+    def validate(self) -> "GarmentFitStageOptions":
+        return self
+
+
+@dataclass(frozen=True)
+class CharacterFitStageOptions:
+    fit: CharacterFitOptions = field(default_factory=CharacterFitOptions)
+
+    def validate(self) -> "CharacterFitStageOptions":
+        if hasattr(self.fit, "validate"):
+            self.fit.validate()
+        return self
+
+
+@dataclass(frozen=True)
+class SDFStageOptions:
+    voxel: float = ClothOptions.character_sdf_voxel   # m
+
+    def validate(self) -> "SDFStageOptions":
+        if not self.voxel > 0:
+            raise OptionsError(f"character_sdf.voxel: must be > 0, got {self.voxel!r}")
+        return self
+
+
+@dataclass(frozen=True)
+class ClothStageOptions:
+    """materials: per garment (preset names or specs); size, frames, static_frames,
+    character_frames, quality: as in :class:`sdk.DressOptions`; solver: the solver options the
+    stage starts from (its defaults are part of the key)."""
+
+    materials: tuple = ("cotton",)
+    size: object = None
+    frames: int = 30
+    static_frames: int = 10
+    character_frames: int = 6
+    quality: str = "standard"
+    solver: ClothOptions = field(default_factory=ClothOptions)
+
+    def validate(self) -> "ClothStageOptions":
+        if self.quality not in QUALITY:
+            raise OptionsError(f"options.quality: must be one of {sorted(QUALITY)}, got {self.quality!r}")
+        return self
+
+
+# ----------------------------------------------------------------------------- stages
+
+def garment_correspondence(vertices, faces, body, method: str = "auto", net=None) -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
     if method == "auto" and os.path.exists(GARMENT_MODEL):
         from .correspond.garment_to_proxy import garment_to_proxy
 
-        return garment_to_proxy(vertices, faces, body)
+        return garment_to_proxy(vertices, faces, body, options=net)
     f, b = garment_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (garment_corr.onnx missing)"
     return GarmentCorrespondence.from_surface_points(body, f, b, why)
 
 
-def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
+def body_correspondence(vertices, faces, body, method: str = "auto", net=None) -> BodyCorrespondence:
     check_upright(vertices)
     if method == "auto" and os.path.exists(BODY_MODEL):
         from .correspond.body_to_proxy import body_to_proxy
 
-        return body_to_proxy(vertices, faces, body)
+        return body_to_proxy(vertices, faces, body, options=net)
     f, b = character_nearest_proxy(vertices, body)
     why = "nearest-point baseline" if method == "nearest" else "nearest-point fallback (body_corr.onnx missing)"
     return BodyCorrespondence.from_surface_points(body, f, b, why)
 
 
-def fit_garment(vertices, faces, corr: GarmentCorrespondence, body) -> ProxyFit:
+def fit_garment(vertices, faces, corr: GarmentCorrespondence, body,
+                options: GarmentFitStageOptions | None = None) -> ProxyFit:
     """Proxy inside the garment; box meshes (flat panels joined by seam slivers, detected as the
     cloth stage does) get the box-mesh preset, which keeps the proxy a plausible body."""
-    from .solve.cloth.rest import repair_box_mesh_rest
-    from .solve.register import GarmentFitOptions
-
+    o = options or GarmentFitStageOptions()
     box = repair_box_mesh_rest(vertices, faces).rest_triangles is not None
-    opts = GarmentFitOptions.box_mesh() if box else GarmentFitOptions()
+    opts = o.box_mesh if box else o.default
     fit = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence, options=opts)
     fit.stats["options_preset"] = opts.preset
     return fit
 
 
-def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
+def fit_character(vertices, faces, corr: BodyCorrespondence, body,
+                  options: CharacterFitStageOptions | None = None) -> ProxyDFit:
     """Proxy+D fit; raises NotHumanoidError when even the best fit stays far from the character."""
+    o = options or CharacterFitStageOptions()
     w = corr.weight
     check_pairs(w)
-    fit = fit_to_character(body, vertices, faces, np.arange(len(w)), corr.face_id, corr.bary, w)
+    fit = fit_to_character(body, vertices, faces, np.arange(len(w)), corr.face_id, corr.bary, w, options=o.fit)
     cd = fit_chamfer(fit.vertices(body), vertices)
     fit.stats["chamfer_height_norm"] = cd
     check_fit(cd, corr.method)
     return fit
 
 
-# solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
-QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
-           "standard": dict(),
-           "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
-
-
-def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: ProxyDFit, character,
-          body, opts, progress, gcorr: GarmentCorrespondence | None = None,
-          colliders: CharacterColliders | None = None) -> "ClothResult":
+def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, opts: ClothStageOptions,
+          gcorr: GarmentCorrespondence | None = None, sdf=None) -> ClothResult:
     """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
     and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``).
 
     Box meshes (flat panels joined by seam slivers, e.g. GarmentCode) get repaired rest
     triangles and SEW_FRAMES static frames on the fitted proxy first, so their seams close
-    around the body before it starts to move.
+    around the body before it starts to move. ``sdf``: a function returning the character's
+    :class:`CharacterSDF` (called only when frames collide with the character).
     """
-    from .solve.cloth import ClothOptions, Pins, simulate
-    from .solve.cloth.rest import repair_box_mesh_rest
-    from .solve.transition import BodySequence, make_transition
+    from .solve.transition import make_transition
 
-    F = outfit["faces"]
-    repair = repair_box_mesh_rest(outfit["vertices"], F)
     start = gfit.params()
-    raised = repair.rest_triangles is not None and gcorr is not None and arm_coverage(gcorr, body) < RAISE_ARMS_MAX_ARM_SHARE
+    raised = scene.box_mesh and gcorr is not None and arm_coverage(gcorr, body) < RAISE_ARMS_MAX_ARM_SHARE
     if raised:
         start = sewing_pose(body, start)
     seq = make_transition(body, start, cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
                           character_vertices=character.vertices, character_faces=character.faces,
                           character_frames=opts.character_frames)
-    if colliders is not None and seq.character_frames > 0:
-        seq.character_sdf = colliders.sdf
-    if repair.rest_triangles is not None:
-        pre = np.repeat(seq.vertices[:1], SEW_FRAMES, axis=0)
-        seq = BodySequence(np.concatenate([pre, seq.vertices]), seq.faces, seq.scale,
-                           np.concatenate([np.zeros(SEW_FRAMES), seq.alpha]), seq.character_vertices,
-                           seq.character_faces, seq.character_frames, seq.character_sdf)
-    piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
-                 for gi, g in enumerate(garments) for p in g.piece_names}
-    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size,
-                         weightless_frames=SEW_FRAMES if repair.rest_triangles is not None else 0,
-                         **QUALITY[opts.quality])
-    # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
-    # on a slim character slides down the legs
-    waist = outfit_waistbands(outfit["offsets"], garments, gcorr, body)
-    pins = None
-    if len(waist):
-        pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
-                    start_frame=SEW_FRAMES if repair.rest_triangles is not None else 0)
-    res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
-                   face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins)
-    res.info["waistband_vertices"] = int(len(waist))
-    if repair.rest_triangles is not None:
-        res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
+    if sdf is not None and seq.character_frames > 0:
+        seq.character_sdf = sdf().grid()
+    sew = SEW_FRAMES if scene.box_mesh else 0
+    if sew:
+        seq = replace(seq, vertices=np.concatenate([np.repeat(seq.vertices[:1], sew, axis=0), seq.vertices]),
+                      alpha=np.concatenate([np.zeros(sew), seq.alpha]))
+    res = scene.simulate(scene.outfit.vertices, seq, weightless_frames=sew, pin_start=sew)
+    if scene.box_mesh:
+        r = scene.repair
+        res.info["seam_repair"] = {"sliver_edges": r.n_sliver_edges, "median_edge_m": r.median_edge,
                                    "sew_frames": SEW_FRAMES, "arms_raised": bool(raised)}
     return res
 
 
-RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)
-
-
-def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials: list, cfit: ProxyDFit,
-                   character, body, opts, colliders: CharacterColliders | None = None,
-                   gcorr: GarmentCorrespondence | None = None) -> "ClothResult":
+def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, character, body, sdf=None) -> ClothResult:
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
-    from .solve.cloth import ClothOptions, Pins, simulate
-    from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence
 
-    F = outfit["faces"]
-    repair = repair_box_mesh_rest(outfit["vertices"], F)
     end = cfit.vertices(body)
-    seq = BodySequence(np.repeat(end[None], RESIZE_FRAMES, axis=0), body.faces, np.asarray(cfit.s),
-                       np.ones(RESIZE_FRAMES), character.vertices, character.faces, RESIZE_FRAMES,
-                       colliders.sdf if colliders is not None else None)
-    piece_mat = {f"{g.mesh.name}:{p}": g.materials.get(p, materials[gi])
-                 for gi, g in enumerate(garments) for p in g.piece_names}
-    copts = ClothOptions(material=materials[0], piece_materials=piece_mat, resize=opts.size, **QUALITY[opts.quality])
-    waist = outfit_waistbands(outfit["offsets"], garments, gcorr, body)
-    res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
-                   face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,
-                   pins=Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE) if len(waist) else None)
+    seq = BodySequence(np.repeat(end[None], RESIZE_FRAMES, axis=0), body.faces, scale=np.asarray(cfit.s),
+                       alpha=np.ones(RESIZE_FRAMES), character_vertices=character.vertices,
+                       character_faces=character.faces, character_frames=RESIZE_FRAMES,
+                       character_sdf=sdf().grid() if sdf is not None else None)
+    res = scene.simulate(prev.vertices, seq)
     res.info["resized_from_previous_drape"] = True
-    res.info["waistband_vertices"] = int(len(waist))
     return res
 
 
-def dressing_metrics(verts: list, garments: list, character, cloth,
-                     colliders: CharacterColliders | None = None) -> dict:
+def dressing_metrics(verts: list, garments, character, colliders: CharacterColliders | None = None) -> dict:
     from .metrics import strain_stats
 
     tester = (colliders or CharacterColliders(character)).inside

@@ -57,7 +57,7 @@ def test_manifest_and_preview(run):
 def test_resize_reruns_only_the_cloth_stage(run):
     res, _, opts = run
     big = sdk.resize(res, 1.1)
-    assert big.log.cache["cloth"] in ("miss", "computed")
+    assert big.log.cache["cloth_resize"] in ("miss", "computed") and "cloth" not in big.log.cache
     for s in ("garment_corr", "garment_fit", "body_corr", "character_fit"):
         assert big.log.cache[s] == "hit"
     assert big.log.timings_s["total"] < 0.6 * res.log.timings_s["total"]
