@@ -14,14 +14,12 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import sdk.body as sb  # noqa: E402
 from sdk.body.model import rodrigues  # noqa: E402

@@ -23,17 +23,14 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools" / "train_torch"))
 
-import synth  # noqa: E402  (torch-free generator of the synthetic bodies)
+from tools.synth import bodies as synth  # noqa: E402
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.body_to_proxy import (LR_PAIRS, BodyCorrModel, BodyCorrOptions,  # noqa: E402
                                           body_to_proxy)

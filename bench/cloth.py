@@ -32,14 +32,12 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import trimesh  # noqa: E402
 
@@ -49,9 +47,9 @@ from sdk.mesh import vertex_normals  # noqa: E402
 from sdk.solve.cloth import ClothOptions, simulate  # noqa: E402
 from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project  # noqa: E402
 from sdk.solve.cloth.constraints import BendSet, StretchSet  # noqa: E402
-from sdk.solve.cloth.scenes import grid_sheet, icosphere  # noqa: E402
+from tools.synth.scenes import grid_sheet, icosphere  # noqa: E402
 from sdk.solve.cloth.topology import bending_stencils, unique_edges  # noqa: E402
-from sdk.solve.register.synthetic import make_character, make_garment  # noqa: E402
+from tools.synth.cases import make_character, make_garment  # noqa: E402
 from sdk.solve.transition import BodySequence, make_transition  # noqa: E402
 
 EXTERNAL = ROOT.parent / "shared" / "data" / "external"

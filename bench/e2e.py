@@ -18,13 +18,11 @@ import argparse
 import json
 import os
 import resource
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT  # noqa: E402
 from sdk.errors import LuivitonError  # noqa: E402

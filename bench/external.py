@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from sdk.geometry import InsideTester  # noqa: E402
 from sdk.io import load_character, load_garment  # noqa: E402

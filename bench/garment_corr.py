@@ -22,20 +22,18 @@ import argparse
 import glob
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.garment_to_proxy import GarmentCorrOptions, garment_to_proxy, load_model  # noqa: E402
 from sdk.geometry import SurfaceIndex  # noqa: E402
 from sdk.metrics import GeodesicOracle  # noqa: E402
 
-HELD_OUT = ("tank", "skirt_flared")  # = tools/train_torch/garment_synth.HELD_OUT_CATEGORIES
+HELD_OUT = ("tank", "skirt_flared")  # = tools.synth.garments.HELD_OUT_CATEGORIES
 ARM_PARTS = set(range(16, 24))
 LEFT_PARTS = {1, 4, 7, 10, 13, 16, 18, 20, 22}
 RIGHT_PARTS = {2, 5, 8, 11, 14, 17, 19, 21, 23}

@@ -28,14 +28,12 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import sdk.body as sb  # noqa: E402
 from sdk.metrics import chamfer_distance, interpenetration_ratio  # noqa: E402
@@ -44,7 +42,7 @@ from sdk.solve.register import (CharacterFitOptions, GarmentFitOptions,  # noqa:
 from sdk.solve.register.fit import _orient_normals, initial_alignment  # noqa: E402
 from sdk.solve.register.geom import boundary_vertices  # noqa: E402
 from sdk.solve.register.limits import joint_limits  # noqa: E402
-from sdk.solve.register.synthetic import (corrupt_correspondences, make_character,  # noqa: E402
+from tools.synth.cases import (corrupt_correspondences, make_character,  # noqa: E402
                                           make_garment)
 from sdk.solve.register.terms import bary_matrix  # noqa: E402
 

@@ -7,7 +7,7 @@ Cases:
   * the four GarmentCode samples in shared/data/external/garments, with nearest-point
     correspondences (sdk.stages.garment_correspondence(..., "nearest")) and, when
     sdk/models/garment_corr.onnx exists, with the network's;
-  * synthetic box meshes with a known body (sdk.solve.register.synthetic.make_box_garment),
+  * synthetic box meshes with a known body (tools.synth.cases.make_box_garment),
     with exact and with corrupted (simulated prediction error) correspondences.
 Per fit: max/rms |beta|, proxy vertices outside the garment (the default fit's test against
 all faces, and the box-aware test of the preset: seam slivers count only for points that
@@ -27,7 +27,6 @@ import glob
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -35,7 +34,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import sdk.body as sb  # noqa: E402
 from sdk import stages  # noqa: E402
@@ -46,7 +44,7 @@ from sdk.solve.cloth.rest import SLIVER_FACTOR, repair_box_mesh_rest  # noqa: E4
 from sdk.solve.register import GarmentFitOptions, fit_inside_garment, proxy_outside_garment  # noqa: E402
 from sdk.solve.register.fit import _orient_normals, sliver_faces  # noqa: E402
 from sdk.solve.register.geom import boundary_vertices  # noqa: E402
-from sdk.solve.register.synthetic import corrupt_correspondences, make_box_garment  # noqa: E402
+from tools.synth.cases import corrupt_correspondences, make_box_garment  # noqa: E402
 from sdk.solve.register.terms import bary_matrix  # noqa: E402
 
 GARMENTS = ROOT.parent / "shared" / "data" / "external" / "garments"

@@ -15,19 +15,17 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import sdk.body as sb  # noqa: E402
 from sdk.metrics import chamfer_distance  # noqa: E402
 from sdk.solve.register import CharacterFitOptions, fit_to_character  # noqa: E402
-from sdk.solve.register.synthetic import corrupt_correspondences, make_character  # noqa: E402
+from tools.synth.cases import corrupt_correspondences, make_character  # noqa: E402
 
 VARIANTS = {
     "baseline_nlopt_60x2": dict(),

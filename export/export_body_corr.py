@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools" / "train_torch"))
-from body_corr_net import BodyCorrNet  # noqa: E402
+from tools.train_torch.body_corr_net import BodyCorrNet  # noqa: E402
 
 OUTPUTS = ("coord", "side", "part")
 PARITY_TOL = 1e-4
@@ -72,7 +70,7 @@ def parity(net, onnx_path: Path, inputs: np.ndarray) -> float:
 
 def sample_inputs(n=3, size=128, seed=0) -> np.ndarray:
     """Real renders of synthetic bodies (so the parity check sees realistic activations)."""
-    import synth
+    from tools.synth import bodies as synth
     from sdk.body import load_default_body
     from sdk.render import Renderer
     from sdk.render.netinput import body_net_input

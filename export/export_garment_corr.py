@@ -22,11 +22,7 @@ import time
 import numpy as np
 import torch
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "tools", "train_torch"))
-
-from diffusion_net import GarmentDiffusionNet  # noqa: E402
+from tools.train_torch.diffusion_net import GarmentDiffusionNet
 
 INPUT_NAMES = ["features", "mass", "evals", "evecs", "grad_idx", "grad_wx", "grad_wy"]
 OUTPUT_NAMES = ["canonical", "part_logits", "facing_logit"]
@@ -69,7 +65,7 @@ def export(net: GarmentDiffusionNet, out: str, k: int, K: int, meta: dict) -> No
 
 def parity(net: GarmentDiffusionNet, onnx_path: str, shard_files: list[str], k_eig: int) -> dict:
     import onnxruntime as ort
-    import train_garment_corr as T
+    from tools.train_torch import train_garment_corr as T
     from sdk.body import load_default_body
 
     body = load_default_body()

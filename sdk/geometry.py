@@ -166,11 +166,6 @@ class SurfaceIndex:
                 bary[:, rows].T)
 
 
-def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8):
-    """One-shot :meth:`SurfaceIndex.query` (build the index yourself to reuse it)."""
-    return SurfaceIndex.build(vertices, faces).query(points, k=k)
-
-
 def _solid_angles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Signed solid angle of triangles (a,b,c) seen from p (van Oosterom & Strackee), pairwise."""
     A, B, C = a - p, b - p, c - p

@@ -82,12 +82,8 @@ def test_default_model_path_is_shipped():
 
 def test_mirror_input_is_the_mirrored_scene(body, renderer):
     """Rendering the x-mirrored character from the mirrored cameras gives mirror_input()."""
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools" / "train_torch"))
-    import synth
-
     from sdk.correspond.body_to_proxy import mirror_input
+    from tools.synth import bodies as synth
     from sdk.render import fit_rig
     from sdk.render.netinput import body_net_input
     sb = synth.make_body(body, 77, "plain", yaw_deg=20.0)

@@ -14,7 +14,7 @@ from sdk.solve.cloth import (ClothOptions, ClothResult, Pins, load_materials, re
                              simulate)
 from sdk.solve.cloth.collider import SurfaceFrame, SurfaceTopology, project
 from sdk.solve.cloth.constraints import dihedral_and_gradients
-from sdk.solve.cloth.scenes import capped_cylinder, grid_sheet, icosphere, tube
+from tools.synth.scenes import capped_cylinder, grid_sheet, icosphere, tube
 from sdk.solve.cloth.topology import bending_stencils, colour_constraints, unique_edges
 from sdk.solve.transition import BodySequence, make_transition, slerp_axis_angle, smoothstep
 
@@ -197,7 +197,7 @@ def test_waistband_only_for_bottoms():
     from sdk.body import load_default_body
     from sdk.solve.waistband import waistband
     from sdk.stages import garment_correspondence
-    from sdk.solve.register.synthetic import make_garment
+    from tools.synth.cases import make_garment
 
     body = load_default_body()
     for kind, expect in (("shorts", True), ("trousers", True), ("shirt", False)):
@@ -335,7 +335,7 @@ def test_certified_contact_equals_testing_every_candidate():
 # ----------------------------------------------------------------------------- synthetic garment
 def test_synthetic_shirt_moves_to_new_proxy_body():
     import sdk.body as sb
-    from sdk.solve.register.synthetic import make_character, make_garment
+    from tools.synth.cases import make_character, make_garment
     body = sb.load_default_body()
     g = make_garment(body, seed=0, kind="shirt")
     ch = make_character(body, seed=1, pose_amount=0.2, beta_std=0.4, scale_range=(0.95, 1.05),

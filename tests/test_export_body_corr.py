@@ -31,8 +31,7 @@ def _exporter():
     pytest.importorskip("torch", reason="torch not installed (runtime venv): run this file as a script "
                                         "with the training venv")
     pytest.importorskip("onnx")
-    sys.path.insert(0, str(ROOT / "export"))
-    import export_body_corr
+    from export import export_body_corr
     return export_body_corr
 
 
@@ -59,12 +58,9 @@ def test_shipped_onnx_matches_its_checkpoint():
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "export"))
-    sys.path.insert(0, str(ROOT / "tools" / "train_torch"))
     import tempfile
 
-    import export_body_corr as ex
+    from export import export_body_corr as ex
     net, _, _ = ex.load_net(None)
     with tempfile.TemporaryDirectory() as d:
         out = ex.export(net, Path(d) / "m.onnx")

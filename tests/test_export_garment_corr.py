@@ -1,20 +1,13 @@
 """Torch -> ONNX export of the garment DiffusionNet: parity and dynamic N (needs the training env).
 
-Skipped without torch; also runnable as a script: python tests/test_export_garment_corr.py
+Skipped without torch; also runnable as a script: PYTHONPATH=. python tests/test_export_garment_corr.py
 """
-import os
-import sys
-
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 pytest.importorskip("onnxscript")
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "export"))
-sys.path.insert(0, os.path.join(ROOT, "tools", "train_torch"))
 
 
 def _mesh(n_side):
@@ -27,8 +20,8 @@ def _mesh(n_side):
 
 def test_export_parity_dynamic_n(tmp_path):
     import onnxruntime as ort
-    from diffusion_net import GarmentDiffusionNet, sparse_gradients
-    from export_garment_corr import INPUT_NAMES, OUTPUT_NAMES, export
+    from tools.train_torch.diffusion_net import GarmentDiffusionNet, sparse_gradients
+    from export.export_garment_corr import INPUT_NAMES, OUTPUT_NAMES, export
 
     from sdk.correspond.features import input_features, normalize_positions
     from sdk.correspond.operators import OperatorOptions, compute_operators

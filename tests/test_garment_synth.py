@@ -1,15 +1,10 @@
-"""The synthetic garment generator (tools/train_torch/garment_synth.py, NumPy only)."""
-import os
-import sys
-
+"""The synthetic garment generator (tools/synth/garments.py, NumPy only)."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tools", "train_torch"))
-import garment_synth as gs  # noqa: E402
-
-from sdk.body import load_default_body  # noqa: E402
+from sdk.body import load_default_body
+from tools.synth import garments as gs
 
 
 @pytest.fixture(scope="module")

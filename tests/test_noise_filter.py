@@ -50,10 +50,7 @@ def test_energy_zero_for_rigid_and_scaled_copies(body):
 
 def _coarse(body, v):
     """The proxy clustered to ~2k vertices (exact rings), with the labels carried along."""
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools" / "train_torch"))
-    import synth
+    from tools.synth import bodies as synth
     w = np.c_[v, body.mirror[:, None].astype(float)]  # carry the posed position and the mirror id
     rm = synth.RigMesh(body.canonical, body.faces, w, np.zeros((24, 3)), body.canonical,
                        body.vertex_part24.astype(np.uint8))

@@ -13,17 +13,14 @@
 from __future__ import annotations
 
 import os
-import sys
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "tools", "train_torch"))
 
-import garment_synth  # noqa: E402
-import synth  # noqa: E402
+from tools.synth import garments as garment_synth  # noqa: E402
+from tools.synth import bodies as synth  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.io import write_glb, write_text_atomic  # noqa: E402

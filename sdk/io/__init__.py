@@ -7,7 +7,7 @@ and units. Input files are never modified; outputs are written atomically.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -223,8 +223,3 @@ def load_garment(path, units: str = "auto", up: str = "y", layer: int = 0, mater
 def load_character(path, units: str = "auto", up: str = "auto") -> Character:
     """Load a posed character; up='auto' detects z-up exports of standing characters."""
     return Character(mesh=load_mesh(path, units=units, up=up, what="character"))
-
-
-def with_frame_identity(mesh: Mesh) -> Mesh:
-    """The mesh as if it had been authored in the internal frame (used for generated assets)."""
-    return replace(mesh, frame=Frame())

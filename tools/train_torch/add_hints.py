@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import synth  # noqa: E402
+from tools.synth import bodies as synth  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.render.netinput import left_in_cameras  # noqa: E402

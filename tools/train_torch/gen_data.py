@@ -23,14 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import synth  # noqa: E402
+from tools.synth import bodies as synth  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.render import Renderer  # noqa: E402

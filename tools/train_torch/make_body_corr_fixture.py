@@ -7,15 +7,12 @@ vertex clustering to ~2-3k vertices so the regression test stays fast and the fi
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import synth  # noqa: E402
+from tools.synth import bodies as synth  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.geometry import SurfaceIndex  # noqa: E402

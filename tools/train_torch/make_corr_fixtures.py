@@ -8,12 +8,10 @@ two of the three categories are never trained on.  ~2k vertices each, float32, <
 from __future__ import annotations
 
 import os
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import garment_synth as gs  # noqa: E402
+from tools.synth import garments as gs  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 

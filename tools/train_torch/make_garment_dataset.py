@@ -17,13 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import garment_synth as gs  # noqa: E402
+from tools.synth import garments as gs  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.features import normalize_positions  # noqa: E402

@@ -22,7 +22,6 @@ import copy
 import json
 import math
 import os
-import sys
 import threading
 import time
 from pathlib import Path
@@ -31,9 +30,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from body_corr_net import BG, N_PARTS, BodyCorrNet  # noqa: E402
-from synth import FAMILIES, HELD_OUT_FAMILIES, MIRROR_PART  # noqa: E402
+from tools.train_torch.body_corr_net import BG, N_PARTS, BodyCorrNet  # noqa: E402
+from tools.synth.bodies import FAMILIES, HELD_OUT_FAMILIES, MIRROR_PART  # noqa: E402
 
 SIDE_MARGIN = 0.015     # |x| / height below which the side is not supervised (mid-plane)
 HINT_ERR_DEG = 35.0     # facing-hint error range in training (characters face +z only roughly)

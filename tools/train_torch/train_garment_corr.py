@@ -15,15 +15,13 @@ import glob
 import json
 import math
 import os
-import sys
 import time
 
 import numpy as np
 import torch
 import torch.nn.functional as Fn
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from diffusion_net import GarmentDiffusionNet, sparse_gradients  # noqa: E402
+from tools.train_torch.diffusion_net import GarmentDiffusionNet, sparse_gradients  # noqa: E402
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.features import input_features, normalize_positions  # noqa: E402

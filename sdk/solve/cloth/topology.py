@@ -118,13 +118,6 @@ def vertex_from_faces(values_per_face: np.ndarray, faces: np.ndarray, n_vertices
     return out
 
 
-def lumped_masses(rest: np.ndarray, faces: np.ndarray, density_per_face: np.ndarray) -> np.ndarray:
-    """Per-vertex mass (kg) = a third of the incident faces' mass; density in kg/m^2."""
-    m_face = face_areas(rest, faces) * density_per_face
-    m = np.bincount(faces.reshape(-1), weights=np.repeat(m_face / 3.0, 3), minlength=len(rest))
-    return m
-
-
 def colour_constraints(members: np.ndarray, n_vertices: int, seed: int = 0) -> np.ndarray:
     """Colour constraints so that no two of one colour share a vertex (for Gauss-Seidel).
 
@@ -158,10 +151,3 @@ def colour_constraints(members: np.ndarray, n_vertices: int, seed: int = 0) -> n
 def incidence_count(members: np.ndarray, n_vertices: int) -> np.ndarray:
     """Number of constraints touching each vertex (N,) float64."""
     return np.bincount(members.reshape(-1), minlength=n_vertices).astype(np.float64)
-
-
-def scatter_matrix(members: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """(N, C*k) matrix that sums per-member corrections into vertices (Jacobi scatter)."""
-    C, k = members.shape
-    return sp.csr_matrix((np.ones(C * k), (members.reshape(-1), np.arange(C * k))),
-                         shape=(n_vertices, C * k))

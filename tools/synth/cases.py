@@ -1,7 +1,7 @@
 """Synthetic registration cases with known answers, built from the proxy body itself (NumPy only,
 deterministic from a seed): posed / shaped / scaled characters with optional stylisation, and
 simple garments made by offsetting part of the posed proxy surface along its normals. Used by the
-tests and bench/register.py; never shipped data.
+tests and benches; never shipped data.
 """
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...mesh import vertex_normals
-from .limits import joint_limits
+from sdk.mesh import vertex_normals
+from sdk.solve.register.limits import joint_limits
 
 TOPS = ("shirt", "longsleeve", "dress")
 GARMENT_PARTS = {
@@ -169,9 +169,9 @@ def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.0
     # fold, crotch, armpit), which would leave the generating body "outside" its own garment:
     # halve the ease around such spots until the generating body is fully inside
     from scipy.spatial import cKDTree
-    from .fit import _orient_normals, proxy_outside_garment
-    from .geom import boundary_vertices
-    from .terms import bary_matrix
+    from sdk.solve.register.fit import _orient_normals, proxy_outside_garment
+    from sdk.solve.register.geom import boundary_vertices
+    from sdk.solve.register.terms import bary_matrix
     Sg = bary_matrix(body.faces, fid, bary, body.V)
     dcov, _ = cKDTree(Sg @ body.canonical).query(body.canonical)
     covered = np.where(dcov <= 0.03)[0]
