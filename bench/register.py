@@ -43,7 +43,7 @@ from sdk.solve.register.fit import _orient_normals, initial_alignment  # noqa: E
 from sdk.solve.register.geom import boundary_vertices  # noqa: E402
 from sdk.solve.register.limits import joint_limits  # noqa: E402
 from tools.synth.cases import (corrupt_correspondences, make_character,  # noqa: E402
-                                          make_garment)
+                               make_garment)
 from sdk.solve.register.terms import bary_matrix  # noqa: E402
 
 

@@ -14,7 +14,7 @@ from sdk.solve.register.geom import surface_pairs, uniform_laplacian
 from sdk.solve.register.limits import joint_limits, limit_penalty
 from sdk.solve.register.optim import NLOPT_RESULTS, Objective, Priors, run_lbfgs
 from tools.synth.cases import (corrupt_correspondences, make_box_garment,
-                                          make_character, make_garment, vertex_surface_points)
+                               make_character, make_garment, vertex_surface_points)
 from sdk.solve.register.terms import (CorrespondenceTerm, LaplacianPreservationTerm,
                                       OutsidePenaltyTerm, PairedPlaneTerm, bary_matrix,
                                       displacement_laplacian, selection_matrix)

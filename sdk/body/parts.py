@@ -27,3 +27,6 @@ def sided(*stems: str) -> tuple[str, ...]:
 ARM_PARTS = part_ids(*sided("shoulder", "elbow", "wrist", "hand"))
 #: spine2 and above (torso above the waist, neck, head, collars, arms)
 UPPER_PARTS = part_ids("spine2", "spine3", "neck", "left_collar", "right_collar", "head") + ARM_PARTS
+#: (left, right) part id pairs of the sided joints
+LR_PAIRS = tuple(zip(part_ids(*(n for n in SMPL_JOINT_NAMES if n.startswith("left_"))),
+                     part_ids(*(n.replace("left_", "right_") for n in SMPL_JOINT_NAMES if n.startswith("left_")))))

@@ -17,8 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
+from ..errors import ModelFileError, OptionsError
+from ..body.parts import LR_PAIRS
 from ..geometry import SurfaceIndex
+from ..mesh import check_arrays
+from ..solve.humanoid import check_upright
 from ..render import Renderer, fit_rig
 from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
@@ -29,8 +32,6 @@ from .types import BodyCorrespondence  # noqa: F401  (re-exported: the result ty
 DEFAULT_MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models",
                                   "body_corr.onnx")
 N_PARTS = 24
-#: sided SMPL-24 parts (left, right) pairs: part ids of sdk.body's joint order
-LR_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
 _LEFT = np.array([l for l, _ in LR_PAIRS])
 _RIGHT = np.array([r for _, r in LR_PAIRS])
 _MIRROR_PART = np.arange(N_PARTS)
@@ -123,21 +124,9 @@ def _log_softmax(z: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _check_character(vertices, faces):
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
-        raise InvalidMeshError(f"character: vertices must be (N,3) with N >= 4, got {v.shape}")
-    if not np.isfinite(v).all():
-        raise InvalidMeshError("character: vertices contain NaN or inf")
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or not np.issubdtype(f.dtype, np.integer):
-        raise InvalidMeshError(f"character: faces must be a non-empty integer (F,3) array, got {f.shape}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InvalidMeshError(f"character: face indices out of range [0, {len(v)})")
-    ext = np.ptp(v, axis=0)
-    if ext[1] <= 0 or ext[1] < 0.3 * ext.max():
-        raise NotHumanoidError(f"character: extent (x, y, z) = {np.round(ext, 3).tolist()} m is not upright "
-                               "(y must be the up axis; load it through sdk.io)")
-    return v, f.astype(np.int64)
+    v, f = check_arrays(vertices, faces, "character", min_vertices=4)
+    check_upright(v)
+    return v, f
 
 
 def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):

@@ -40,6 +40,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from ..errors import InvalidMeshError, SpectralError
+from ..mesh import face_normals
 
 OPERATORS_VERSION = 1
 
@@ -185,7 +186,7 @@ def vertex_normals(v: np.ndarray, f: np.ndarray, orient_pieces: bool = True) -> 
     (0,1,0).
     """
     n = v.shape[0]
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (F,3), |fn| = 2*area
+    fn = face_normals(v, f)  # (F,3), |fn| = 2*area
     if orient_pieces and len(f):
         e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
         g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))

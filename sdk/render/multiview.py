@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidMeshError, OptionsError, RendererUnavailableError
+from ..errors import OptionsError, RendererUnavailableError
+from ..mesh import check_arrays
 from .cameras import Cameras
 
 _GEO_VS = """
@@ -156,18 +157,7 @@ def _size_hw(size) -> tuple[int, int]:
 
 
 def _check_mesh(vertices, faces, what="mesh") -> tuple[np.ndarray, np.ndarray]:
-    v = np.asarray(vertices)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-        raise InvalidMeshError(f"{what}: vertices must be a non-empty (N,3) array, got shape {v.shape}")
-    if not np.isfinite(v).all():
-        raise InvalidMeshError(f"{what}: vertices contain NaN or inf")
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-        raise InvalidMeshError(f"{what}: faces must be a non-empty (F,3) array, got shape {f.shape}")
-    if not np.issubdtype(f.dtype, np.integer):
-        raise InvalidMeshError(f"{what}: faces must be integers, got {f.dtype}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InvalidMeshError(f"{what}: face indices out of range [0, {len(v)})")
+    v, f = check_arrays(vertices, faces, what)
     return v.astype(np.float32), f.astype(np.int32)
 
 

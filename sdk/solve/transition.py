@@ -9,7 +9,6 @@ holds surface vertices per frame and is what :func:`sdk.solve.cloth.simulate` co
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 
@@ -93,13 +92,11 @@ class BodySequence:
         return cls(np.repeat(v[None], n_frames, axis=0), faces)
 
     def digest(self) -> str:
-        h = hashlib.sha256()
-        for a in (self.vertices, self.faces, self.scale, self.character_vertices,
-                  self.character_faces):
-            if a is not None:
-                h.update(np.ascontiguousarray(a).tobytes())
-        h.update(str(self.character_frames).encode())
-        return h.hexdigest()[:16]
+        """Content hash of the sequence (sdk.results.hash_arrays)."""
+        from ..results import hash_arrays
+
+        return hash_arrays(self.vertices, self.faces, self.scale, self.character_vertices, self.character_faces,
+                           self.character_frames)[:16]
 
     def save(self, path) -> None:
         arrays = dict(vertices=self.vertices.astype(np.float32), faces=self.faces,

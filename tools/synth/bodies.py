@@ -22,16 +22,13 @@ import trimesh
 from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial.transform import Rotation
 
+from sdk.body.parts import LR_PAIRS, SMPL_JOINT_NAMES
 from sdk.render import fit_rig
 from sdk.render.cameras import Cameras
 from sdk.render.netinput import left_in_cameras, relative_depth
 
 # SMPL-24 layout (sdk.body joint order)
-JOINTS = ('pelvis', 'left_hip', 'right_hip', 'spine1', 'left_knee', 'right_knee', 'spine2',
-          'left_ankle', 'right_ankle', 'spine3', 'left_foot', 'right_foot', 'neck', 'left_collar',
-          'right_collar', 'head', 'left_shoulder', 'right_shoulder', 'left_elbow', 'right_elbow',
-          'left_wrist', 'right_wrist', 'left_hand', 'right_hand')
-LR_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
+JOINTS = SMPL_JOINT_NAMES
 MIRROR_PART = np.arange(24)
 for _l, _r in LR_PAIRS:
     MIRROR_PART[_l], MIRROR_PART[_r] = _r, _l

@@ -27,9 +27,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ...errors import InvalidMeshError, OptionsError
+from ...errors import OptionsError
 from ...geometry import SurfaceIndex
-from ...mesh import vertex_normals
+from ...mesh import check_arrays, vertex_normals
 from ...results import hash_arrays
 from .geom import (boundary_vertices, coarse_basis, surface_pairs, uniform_laplacian,
                    unit_face_normals)
@@ -137,20 +137,6 @@ class GarmentFitOptions:
 
 
 # ---- helpers ------------------------------------------------------------------------------
-
-def _check_mesh(v, f, what):
-    v = np.asarray(v, dtype=np.float64)
-    f = np.asarray(f, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-        raise InvalidMeshError(f"{what}: vertices must be a non-empty (N,3) array, got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise InvalidMeshError(f"{what}: vertices contain NaN or inf")
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-        raise InvalidMeshError(f"{what}: faces must be a non-empty (F,3) array, got {f.shape}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InvalidMeshError(f"{what}: face indices out of range [0, {len(v)})")
-    return v, f
-
 
 def _check_corr(body, face_id, bary, weight, n, what):
     face_id = np.asarray(face_id, dtype=np.int64).reshape(-1)
@@ -281,7 +267,7 @@ def fit_to_character(body, char_vertices, char_faces, char_index, face_id, bary,
     """
     opt = options or CharacterFitOptions()
     t_start = time.perf_counter()
-    cv, cf = _check_mesh(char_vertices, char_faces, "character")
+    cv, cf = check_arrays(char_vertices, char_faces, "character")
     char_index = np.asarray(char_index, dtype=np.int64).reshape(-1)
     if len(char_index) and (char_index.min() < 0 or char_index.max() >= len(cv)):
         raise OptionsError(f"correspondences: char_index out of range [0, {len(cv)})")
@@ -528,7 +514,7 @@ def fit_inside_garment(body, garment_vertices, garment_faces, face_id, bary, wei
     """
     opt = options or GarmentFitOptions()
     t_start = time.perf_counter()
-    gv, gf = _check_mesh(garment_vertices, garment_faces, "garment")
+    gv, gf = check_arrays(garment_vertices, garment_faces, "garment")
     face_id, bary, w = _check_corr(body, face_id, bary, weight, len(gv), "garment correspondences")
     V, B = body.V, body.B
     S = bary_matrix(body.faces, face_id, bary, V)
