@@ -36,7 +36,7 @@ def peak_mb() -> float:
 EXT = ROOT.parent / "shared" / "data" / "external"
 PAIRS = {"demo": (DEMO_GARMENT, DEMO_CHARACTER),
          "goal_size": (str(EXT / "garments" / "sample_shorts.obj"), str(EXT / "bodies" / "fourier_gr3_walking.obj"))}
-STAGES = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth"]
+STAGES = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth", "cloth_resize"]
 
 
 def run_pair(garment: str, character: str) -> tuple[dict, dict]:

@@ -53,8 +53,9 @@ class Inputs:
     resize_from: tuple | None = None
 
     @classmethod
-    def make(cls, outfit, character, body, options, resize_from=None) -> "Inputs":
-        return cls(outfit, character, body, content_id(body), options, resize_from)
+    def make(cls, outfit, character, body, options, resize_from=None, body_id: str | None = None) -> "Inputs":
+        """``body_id``: the body's content id when the caller already has it (80 ms to compute)."""
+        return cls(outfit, character, body, body_id or content_id(body), options, resize_from)
 
 
 @dataclass(frozen=True)
@@ -243,6 +244,13 @@ def plan(inp: Inputs) -> tuple:
     """The stages a dress (or, with ``inp.resize_from``, a resize) runs, in graph order."""
     last = "cloth_resize" if inp.resize_from is not None else "cloth"
     return tuple(s for s in GRAPH if s.scope != "pair" or s.name == last)
+
+
+def scope_stages(scope: str) -> tuple:
+    """The stages of one scope ("garment", "character" or "pair"), in graph order."""
+    if scope not in SCOPES:
+        raise ValueError(f"scope must be one of {SCOPES}, got {scope!r}")
+    return tuple(s for s in GRAPH if s.scope == scope)
 
 
 def consumers(name: str) -> tuple:

@@ -152,3 +152,15 @@ def test_graph_declares_a_dag_in_order():
         assert s.scope in graph.SCOPES
         seen.add(s.name)
     assert graph.consumers("garment_corr") == ("garment_fit", "cloth", "cloth_resize")
+    assert [s.name for s in graph.scope_stages("pair")] == ["cloth", "cloth_resize"]
+
+
+def test_scopes_key_alone(base, body):
+    """A distributed runner keys garment stages without the character and vice versa."""
+    g, c = base
+    full = all_keys(g, c, body)
+    opts = DressOptions(cache_dir=None)
+    gk = graph.keys(graph.Inputs.make(st.Outfit.combine([g]), None, body, opts), graph.scope_stages("garment"))
+    ck = graph.keys(graph.Inputs.make(None, c, body, opts), graph.scope_stages("character"))
+    assert gk == {k: full[k] for k in ("garment_corr", "garment_fit")}
+    assert ck == {k: full[k] for k in ("body_corr", "character_fit", "character_sdf")}
