@@ -24,7 +24,6 @@ module's :class:`Runner`, or a distributed one) can plan the whole graph first:
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
@@ -285,11 +284,9 @@ class Runner:
 
     def run(self) -> dict:
         """{name: result} of every stage that is not lazy (lazy ones appear once read)."""
-        t0 = time.perf_counter()
         for s in self.stages:
             if not s.lazy:
                 self.get(s.name)
-        self.seconds = time.perf_counter() - t0
         return dict(self._results)
 
 

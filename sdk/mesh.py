@@ -124,26 +124,30 @@ class Mesh:
 
 
 def check_arrays(vertices, faces, what: str = "mesh", min_vertices: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """The one mesh-array check of the stages: vertices (N,3) finite, faces a non-empty integer
-    (F,3) array indexing them. Returns (vertices float64, faces int64); raises
-    :class:`sdk.InvalidMeshError` naming ``what`` and the problem."""
+    """The one mesh-array check of the stages: vertices (N,3) finite, faces a non-empty (F,3)
+    array of integer indices into them (integral floats accepted). Returns (vertices float64,
+    faces int64); raises :class:`sdk.InvalidMeshError` naming ``what`` and the problem."""
     from .errors import InvalidMeshError
 
-    v = np.asarray(vertices)
-    f = np.asarray(faces)
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces)
+    except (TypeError, ValueError) as e:
+        raise InvalidMeshError(f"{what}: vertices/faces are not numeric arrays ({e})") from None
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < max(min_vertices, 1):
         raise InvalidMeshError(f"{what}: vertices must be an (N,3) array with N >= {max(min_vertices, 1)}, "
                                f"got shape {v.shape}")
-    v = v.astype(np.float64, copy=False)
     if not np.isfinite(v).all():
-        raise InvalidMeshError(f"{what}: vertices contain NaN or inf")
+        raise InvalidMeshError(f"{what}: {int((~np.isfinite(v)).any(1).sum())} vertices contain NaN or inf")
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
         raise InvalidMeshError(f"{what}: faces must be a non-empty (F,3) array, got shape {f.shape}")
-    if not np.issubdtype(f.dtype, np.integer):
-        raise InvalidMeshError(f"{what}: faces must be integers, got {f.dtype}")
+    if not np.issubdtype(f.dtype, np.integer) and not (np.issubdtype(f.dtype, np.number) and np.isfinite(f).all()
+                                                       and np.all(np.mod(f, 1) == 0)):
+        raise InvalidMeshError(f"{what}: faces must hold integer vertex indices, got {f.dtype}")
+    f = f.astype(np.int64, copy=False)
     if f.min() < 0 or f.max() >= len(v):
         raise InvalidMeshError(f"{what}: face indices out of range [0, {len(v)})")
-    return v, f.astype(np.int64, copy=False)
+    return v, f
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from ..errors import InvalidMeshError, SpectralError
-from ..mesh import face_normals
+from ..mesh import check_arrays, face_normals
 
 OPERATORS_VERSION = 1
 
@@ -127,26 +127,7 @@ class SpectralOperators:
 
 
 def _validate(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        v = np.asarray(vertices, dtype=np.float64)
-        f = np.asarray(faces)
-    except (TypeError, ValueError) as e:
-        raise InvalidMeshError(f"operators: vertices/faces are not numeric arrays ({e})") from None
-    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
-        raise InvalidMeshError(f"operators: vertices must have shape (N,3) with N>0, got {v.shape}")
-    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
-        raise InvalidMeshError(f"operators: faces must have shape (F,3) with F>0, got {f.shape}")
-    if not np.issubdtype(f.dtype, np.integer):
-        if not np.all(np.mod(f, 1) == 0):
-            raise InvalidMeshError("operators: faces hold non-integer indices")
-    f = f.astype(np.int64)
-    if not np.all(np.isfinite(v)):
-        raise InvalidMeshError(f"operators: {int((~np.isfinite(v)).any(1).sum())} vertices are NaN/inf")
-    if f.min() < 0 or f.max() >= v.shape[0]:
-        raise InvalidMeshError(
-            f"operators: face indices out of range [0, {v.shape[0]}): min {f.min()}, max {f.max()}"
-        )
-    return v, f
+    return check_arrays(vertices, faces, "operators")
 
 
 def weld_vertices(v: np.ndarray, tol: float) -> np.ndarray:

@@ -154,8 +154,20 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
     return path
 
 
+class _OnMesh:
+    """Something made of a ``mesh``: its vertices (N,3) m and faces (F,3)."""
+
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.mesh.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.mesh.faces
+
+
 @dataclass
-class Garment:
+class Garment(_OnMesh):
     """A garment to dress: its mesh plus per-vertex piece and layer ids.
 
     piece (N,) int: face group when the file has groups, else connected component.
@@ -170,28 +182,12 @@ class Garment:
     material: str = "cotton"
     materials: dict = field(default_factory=dict)
 
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
-
 
 @dataclass
-class Character:
+class Character(_OnMesh):
     """A character to dress: its mesh (with its skin when the file had one)."""
 
     mesh: Mesh
-
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
 
 
 def garment_from_mesh(mesh: Mesh, layer: int = 0, material: str = "cotton") -> Garment:
