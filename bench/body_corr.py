@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 from tools.synth import bodies as synth  # noqa: E402
 from sdk.body import load_default_body  # noqa: E402
@@ -268,8 +269,7 @@ def main(argv=None):
            "goals": {"mee_after": 0.05, "swap": 0.02, "seconds_20k": 8.0},
            "summary": summary, "swap_pooled": pooled, "swap_per_part": per_part, "timing_20k": timing20k,
            "robots": robots, "per_body": per_body}
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(out, indent=1, default=float))
+    write_result(a.out, out, "body_corr")
     print(f"wrote {a.out}")
 
 
