@@ -164,3 +164,14 @@ def test_scopes_key_alone(base, body):
     ck = graph.keys(graph.Inputs.make(None, c, body, opts), graph.scope_stages("character"))
     assert gk == {k: full[k] for k in ("garment_corr", "garment_fit")}
     assert ck == {k: full[k] for k in ("body_corr", "character_fit", "character_sdf")}
+
+
+def test_outfit_orders_layers_without_touching_the_garments(base):
+    g, _ = base
+    g2 = dataclasses.replace(g, layer=g.layer.copy())
+    o = st.Outfit.combine([g, g2])
+    n = len(g.vertices)
+    assert (o.layer[:n] == 0).all() and (o.layer[n:] == 1).all()
+    assert int(g.layer.max()) == 0 and int(g2.layer.max()) == 0      # callers' garments unchanged
+    assert o.offsets == (0, n, 2 * n) and len(o.piece_names) == 2 * len(g.piece_names)
+    assert [len(v) for v in o.split(o.vertices)] == [n, n]
