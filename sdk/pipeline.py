@@ -144,7 +144,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     verts = outfit.split(cloth.vertices)
     # the character's inside tester is shared by the metrics of every garment dressed on it
     colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(character))
-    metrics = dressing_metrics(verts, outfit.garments, character, colliders)
+    metrics = dressing_metrics(verts, outfit.garments, character, colliders, res["garment_fit"], res["character_fit"],
+                               body, gcorr)
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
     return DressResult(garments=list(garments), vertices=verts, character=character, log=log, metrics=metrics,

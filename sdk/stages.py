@@ -24,7 +24,7 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .solve.waistband import WAIST_COMPLIANCE, outfit_waistbands
+from .solve.waistband import WAIST_COMPLIANCE, anchor_vertices, outfit_waistbands
 
 MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
 GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
@@ -333,15 +333,41 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
     return res
 
 
-def dressing_metrics(verts: list, garments, character, colliders: CharacterColliders | None = None) -> dict:
-    from .metrics import strain_stats
+def dressing_metrics(verts: list, garments, character, colliders: CharacterColliders | None = None,
+                     gfit: ProxyFit | None = None, cfit: ProxyDFit | None = None, body=None,
+                     gcorr: GarmentCorrespondence | None = None) -> dict:
+    """Metrics of a drape against the real character: interpenetration (vertices inside), the
+    viewer-level ``clipping_faces`` / ``poke_through_*`` / ``slid`` (sdk.metrics), mean and p95
+    |edge strain| against the rest shape without box-mesh seam bridges. ``slid`` needs both fits,
+    the body and the garment correspondence (None when they are not given)."""
+    from . import metrics as M
 
     tester = (colliders or CharacterColliders(character)).inside
     out = {}
     allv = np.concatenate(verts)
+    allf = np.concatenate([g.faces + o for g, o in zip(garments, np.cumsum([0] + [len(v) for v in verts])[:-1])])
     out["interpenetration_ratio"] = float(tester(allv).mean())
-    for g, v in zip(garments, verts):
-        s = strain_stats(v, g.vertices, g.mesh.edges_unique())
+    clipped = M.clipped_faces(allv, allf, tester)
+    out["clipping_faces"] = float(clipped.mean())
+    out["clipping_faces_count"] = int(clipped.sum())
+    poke = M.poke_through(allv, allf, character.vertices, tester)
+    out["poke_through_count"] = poke["count"]
+    out["poke_through_max_mm"] = poke["max_depth_mm"]
+    fits = gfit is not None and cfit is not None and body is not None
+    if fits:
+        rest_proxy, final_proxy = gfit.vertices(body), cfit.vertices(body)
+        height = float(np.ptp(np.asarray(character.vertices)[:, 1]))
+    offs = np.cumsum([0] + [len(v) for v in verts])
+    slids = []
+    for g, v, a, b in zip(garments, verts, offs[:-1], offs[1:]):
+        edges = g.mesh.edges_unique()
+        s = M.strain_stats(v, g.vertices, edges, exclude=M.seam_bridge_edges(g.vertices, g.faces, edges))
         out[f"{g.mesh.name}.mean_abs_strain"] = s["mean_abs"]
         out[f"{g.mesh.name}.p95_abs_strain"] = s["p95_abs"]
+        if fits:
+            sub = None if gcorr is None else gcorr.subset(a, b)
+            sl = M.slid(g.vertices, v, anchor_vertices(g, sub, body), rest_proxy, final_proxy, body.faces, height)
+            out[f"{g.mesh.name}.slid"] = sl
+            slids.append(sl)
+    out["slid"] = float(max(slids)) if slids else None
     return out

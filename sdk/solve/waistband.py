@@ -14,6 +14,7 @@ WAIST_BAND = 0.03        # m below the garment's highest open edge that counts a
 WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth can still slide
 #: a garment with less than this share of its vertices on the upper body is a bottom
 BOTTOM_MAX_UPPER_SHARE = 0.05
+TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
 
 
 def corr_parts(corr, body) -> np.ndarray:
@@ -45,3 +46,14 @@ def outfit_waistbands(offsets, garments: list, corr, body) -> np.ndarray:
     for g, a, b in zip(garments, offsets[:-1], offsets[1:]):
         out.append(a + waistband(g.vertices, g.faces, corr.subset(a, b), body))
     return np.concatenate(out)
+
+
+def anchor_vertices(garment, corr, body) -> np.ndarray:
+    """Vertex ids that hold the garment up: a bottom's waistband (:func:`waistband`), else the
+    rest vertices within TOP_BAND of the highest one (neckline and shoulders)."""
+    V = np.asarray(garment.vertices)
+    if corr is not None:
+        w = waistband(V, garment.faces, corr, body)
+        if len(w):
+            return w
+    return np.nonzero(V[:, 1] >= V[:, 1].max() - TOP_BAND)[0]
