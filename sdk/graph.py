@@ -202,7 +202,7 @@ GARMENT_CORR = Stage(
     run=lambda inp, deps, o: st.garment_correspondence(inp.outfit.vertices, inp.outfit.faces, inp.body, o.method,
                                                        o.net),
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _garment_corr_options()),
-    reads=_garment_mesh, files=lambda o: (st.GARMENT_MODEL,) if o.method == "auto" else ())
+    reads=_garment_mesh, files=lambda o: (st.garment_model(),) if o.method == "auto" else ())
 GARMENT_FIT = Stage(
     "garment_fit", 1, "garment", ("garment_corr",), st.ProxyFit,
     run=lambda inp, deps, o: st.fit_garment(inp.outfit.vertices, inp.outfit.faces, deps["garment_corr"], inp.body, o),
@@ -212,7 +212,7 @@ BODY_CORR = Stage(
     run=lambda inp, deps, o: st.body_correspondence(inp.character.vertices, inp.character.faces, inp.body, o.method,
                                                     o.net),
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _body_corr_options()),
-    reads=_character_mesh, files=lambda o: (st.BODY_MODEL,) if o.method == "auto" else (),
+    reads=_character_mesh, files=lambda o: (st.body_model(),) if o.method == "auto" else (),
     constants=_upright_constants)
 CHARACTER_FIT = Stage(
     "character_fit", 1, "character", ("body_corr",), st.ProxyDFit,

@@ -25,15 +25,22 @@ from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, 
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
 from .solve.waistband import WAIST_COMPLIANCE, anchor_vertices, outfit_waistbands
-
-MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
-GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
-BODY_MODEL = os.path.join(MODELS, "body_corr.onnx")
+from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
 QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
            "standard": dict(),
            "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
+def garment_model() -> str:
+    """The garment network file the stage reads (shipped, or the user's in $LUIVITON_MODELS)."""
+    return model_path("garment_corr")
+
+
+def body_model() -> str:
+    """The body network file the stage reads (shipped, or the user's in $LUIVITON_MODELS)."""
+    return model_path("body_corr")
+
+
 RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)
 
 
@@ -84,8 +91,9 @@ class Outfit:
 
     def key_items(self) -> list:
         """What the cloth stage reads of the outfit, for its cache key."""
+        pins = outfit_user_pins(self)
         return [self.vertices, self.faces, self.piece, self.layer, list(self.piece_names), list(self.offsets),
-                [g.materials for g in self.garments]]
+                [g.materials for g in self.garments], *(pins if sum(map(len, pins)) else ())]
 
 
 @dataclass
@@ -142,8 +150,7 @@ class ClothScene:
     def simulate(self, start, seq, weightless_frames: int = 0, pin_start: int = 0) -> ClothResult:
         """Run the solver from ``start`` (N,3) m along the body sequence ``seq``."""
         o = self.outfit
-        pins = (Pins(self.waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=pin_start)
-                if len(self.waist) else None)
+        pins = cloth_pins(o, self.waist, seq, np.asarray(start, np.float64), pin_start)
         res = simulate(start, o.faces, o.vertices, seq, replace(self.options, weightless_frames=weightless_frames),
                        face_piece=o.piece[o.faces[:, 0]], face_layer=o.layer[o.faces[:, 0]],
                        piece_names=list(o.piece_names), rest_triangles=self.repair.rest_triangles, pins=pins)
@@ -239,7 +246,7 @@ class ClothStageOptions:
 
 def garment_correspondence(vertices, faces, body, method: str = "auto", net=None) -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
-    if method == "auto" and os.path.exists(GARMENT_MODEL):
+    if method == "auto" and os.path.exists(model_path("garment_corr")):
         from .correspond.garment_to_proxy import garment_to_proxy
 
         return garment_to_proxy(vertices, faces, body, options=net)
@@ -250,7 +257,7 @@ def garment_correspondence(vertices, faces, body, method: str = "auto", net=None
 
 def body_correspondence(vertices, faces, body, method: str = "auto", net=None) -> BodyCorrespondence:
     check_upright(vertices)
-    if method == "auto" and os.path.exists(BODY_MODEL):
+    if method == "auto" and os.path.exists(model_path("body_corr")):
         from .correspond.body_to_proxy import body_to_proxy
 
         return body_to_proxy(vertices, faces, body, options=net)
@@ -282,6 +289,56 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body,
     fit.stats["chamfer_height_norm"] = cd
     check_fit(cd, corr.method)
     return fit
+
+
+def outfit_user_pins(outfit: Outfit) -> tuple[np.ndarray, np.ndarray]:
+    """(attach ids, fix ids) of the garments' user pins (:mod:`sdk.pins`), outfit numbering."""
+    from .pins import pin_vertices
+
+    att, fix = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for g, o in zip(outfit.garments, outfit.offsets[:-1]):
+        a, f = pin_vertices(g)
+        att.append(o + a)
+        fix.append(o + f)
+    return np.concatenate(att), np.concatenate(fix)
+
+
+def riding_targets(x0: np.ndarray, seq) -> np.ndarray:
+    """(T,K,3) targets of points ``x0`` (K,3) that ride on the sequence's body: the proxy surface
+    point each starts nearest to (same face and barycentrics every frame), lifted by its initial
+    distance along that face's normal *as the face turns*, so a strap on a shoulder that rotates
+    stays on the outside of it (a fixed world offset would end up inside the body)."""
+    from .geometry import SurfaceIndex
+
+    _, q, face, bary = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0)
+    tri = np.asarray(seq.vertices)[:, np.asarray(seq.faces)[face]]          # (T,K,3 corners,3)
+    on_body = np.einsum("tkcd,kc->tkd", tri, bary)
+    n = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
+    off = x0 - q
+    lift = np.einsum("kd,kd->k", off, n[0])                                  # signed distance along n
+    return on_body + lift[None, :, None] * n + (off - lift[:, None] * n[0])[None]
+
+
+def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0):
+    """One solver :class:`Pins` for the waistbands and the user's pins (None when there are none).
+
+    Without user pins the waistbands are attached by the solver itself (bound where they are at
+    ``start_frame``). With user pins every pin gets per-frame targets: attached ones (waistbands,
+    ``attach``) ride on the proxy by :func:`riding_targets` (bound where they start), ``fix``
+    ones hold their start position. All share the waistband's soft-but-stiff compliance (pins
+    reach their targets within micrometres at the solver's substep), so they can start after a
+    box mesh's sewing frames.
+    """
+    att, fix = outfit_user_pins(outfit)
+    if not len(att) and not len(fix):
+        return Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame) \
+            if len(waist) else None
+    att = np.union1d(np.setdiff1d(waist, fix), att)
+    idx = np.concatenate([att, fix])
+    targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
+                              np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)
+    return Pins(idx, targets=targets, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
 
 
 def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, opts: ClothStageOptions,

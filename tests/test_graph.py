@@ -2,6 +2,7 @@
 that read it (directly or through a stage they consume) and hits every other stage."""
 import dataclasses
 import inspect
+import os
 import shutil
 
 import numpy as np
@@ -65,19 +66,25 @@ def test_body_change_misses_all_stages_that_read_the_body(base, body):
 
 
 def test_model_file_change_misses_its_stage_and_consumers(base, body, tmp_path, monkeypatch):
+    """A re-exported model in $LUIVITON_MODELS, same size, one byte different."""
+    from sdk.models import ENV
+
     g, c = base
     before = all_keys(g, c, body)
-    for attr, expect in (("GARMENT_MODEL", GARMENT_SIDE), ("BODY_MODEL", {"body_corr", "character_fit"} | CLOTH)):
-        p = tmp_path / f"{attr}.onnx"
-        shutil.copy(getattr(st, attr), p)
-        with open(p, "r+b") as f:      # same size, one byte different: a retrained model
+    for name, expect in (("garment_corr", GARMENT_SIDE), ("body_corr", {"body_corr", "character_fit"} | CLOTH)):
+        d = tmp_path / name
+        d.mkdir()
+        shipped = getattr(st, f"{name.split('_')[0]}_model")()
+        p = d / os.path.basename(shipped)
+        shutil.copy(shipped, p)
+        with open(p, "r+b") as f:
             f.seek(100)
             byte = f.read(1)
             f.seek(100)
             f.write(bytes([byte[0] ^ 1]))
         with monkeypatch.context() as m:
-            m.setattr(st, attr, str(p))
-            assert missed(before, all_keys(g, c, body)) == expect, attr
+            m.setenv(ENV, str(d))
+            assert missed(before, all_keys(g, c, body)) == expect, name
 
 
 def test_material_preset_value_misses_only_the_cloth(base, body, tmp_path, monkeypatch):

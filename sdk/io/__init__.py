@@ -192,6 +192,7 @@ class Garment(_OnMesh):
     piece (N,) int: face group when the file has groups, else connected component.
     layer (N,) int: 0 = innermost; set by the caller for multi-garment outfits.
     materials: piece name -> material preset name (missing pieces use ``material``).
+    pins: :class:`sdk.pins.PinSpec` list (vertices attached to the body or fixed in place).
     """
 
     mesh: Mesh
@@ -200,6 +201,7 @@ class Garment(_OnMesh):
     layer: np.ndarray
     material: str = "cotton"
     materials: dict = field(default_factory=dict)
+    pins: list = field(default_factory=list)
 
 
 @dataclass
