@@ -25,8 +25,6 @@ import time
 import numpy as np
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
 
 IME, UE, OE = "InvalidMeshError", "UnitsError", "OptionsError"
 

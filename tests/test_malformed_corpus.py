@@ -8,8 +8,7 @@ import sys
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))
-import malformed_corpus  # noqa: E402
+import malformed_corpus  # tests/ is on the path (pytest's rootdir conftest)
 
 CASE_SECONDS = 30.0  # generous for a loaded CI machine; the slowest case takes ~1 s alone
 
@@ -18,7 +17,7 @@ CASE_SECONDS = 30.0  # generous for a loaded CI machine; the slowest case takes 
 def corpus_run(tmp_path_factory):
     root = str(tmp_path_factory.mktemp("corpus"))
     manifest = malformed_corpus.write(root)
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+    env = dict(os.environ, PYTHONPATH=malformed_corpus.ROOT, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                LUIVITON_CORPUS_MEMORY_CAP=str(2 << 30))
     p = subprocess.run([sys.executable, malformed_corpus.__file__, "run", root], capture_output=True, text=True,
                        env=env, timeout=900)

@@ -7,7 +7,7 @@ and units. Input files are never modified; outputs are written atomically.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -173,8 +173,20 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
     return path
 
 
+class _OnMesh:
+    """Something made of a ``mesh``: its vertices (N,3) m and faces (F,3)."""
+
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.mesh.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.mesh.faces
+
+
 @dataclass
-class Garment:
+class Garment(_OnMesh):
     """A garment to dress: its mesh plus per-vertex piece and layer ids.
 
     piece (N,) int: face group when the file has groups, else connected component.
@@ -191,28 +203,12 @@ class Garment:
     materials: dict = field(default_factory=dict)
     pins: list = field(default_factory=list)
 
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
-
 
 @dataclass
-class Character:
+class Character(_OnMesh):
     """A character to dress: its mesh (with its skin when the file had one)."""
 
     mesh: Mesh
-
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
 
 
 def garment_from_mesh(mesh: Mesh, layer: int = 0, material: str = "cotton") -> Garment:
@@ -244,8 +240,3 @@ def load_garment(path, units: str = "auto", up: str = "y", layer: int = 0, mater
 def load_character(path, units: str = "auto", up: str = "auto") -> Character:
     """Load a posed character; up='auto' detects z-up exports of standing characters."""
     return Character(mesh=load_mesh(path, units=units, up=up, what="character"))
-
-
-def with_frame_identity(mesh: Mesh) -> Mesh:
-    """The mesh as if it had been authored in the internal frame (used for generated assets)."""
-    return replace(mesh, frame=Frame())
