@@ -18,13 +18,11 @@ import argparse
 import json
 import os
 import resource
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 from guard import write_result  # noqa: E402  (bench/guard.py)
 
 from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT  # noqa: E402
@@ -39,7 +37,7 @@ def peak_mb() -> float:
 EXT = ROOT.parent / "shared" / "data" / "external"
 PAIRS = {"demo": (DEMO_GARMENT, DEMO_CHARACTER),
          "goal_size": (str(EXT / "garments" / "sample_shorts.obj"), str(EXT / "bodies" / "fourier_gr3_walking.obj"))}
-STAGES = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth"]
+STAGES = ["garment_corr", "garment_fit", "body_corr", "character_fit", "cloth", "cloth_resize"]
 
 
 def run_pair(garment: str, character: str) -> tuple[dict, dict]:

@@ -86,8 +86,8 @@ def rig_garments(result) -> Rig:
         # bind space -> scene, as an engine computes it from the file
         mats = sk.joint_world_rest @ sk.inverse_bind
     else:
-        body = result.state["body"]
-        fit = result.state["character_fit"]
+        body = result.body
+        fit = result.character_fit
         out = body.forward(fit.theta_b, fit.beta_b, fit.transl, fit.d, fit.s)
         skin = transfer_weights(allv, allf, out.vertices, body.faces, sp.csr_matrix(body.weights),
                                 list(body.joint_names), source="proxy")
@@ -313,7 +313,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     inputs = [g.mesh.source for g in result.garments] + [ch.source]  # never written over (real paths)
     if isinstance(preview, str):
         check_not_input(preview, inputs, "preview")  # before anything is written
-    outputs, warnings = {}, result.log.warnings
+    outputs, fallbacks, warnings = {}, [], []  # the outputs' own, added to the manifest only
     meshes = [replace(g.mesh, frame=ch.frame) for g in result.garments]
     if "obj" in formats:
         for m, v in zip(meshes, result.vertices):
@@ -326,7 +326,7 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     if rigged and (scenes or rest_obj):
         rig = rig_garments(result)
         if rig.source == "proxy":
-            result.log.fallbacks.append("rig: character has no skin; garment skinned to the fitted proxy skeleton")
+            fallbacks.append("rig: character has no skin; garment skinned to the fitted proxy skeleton")
     for f in scenes:
         b = build_scene(result, rig, f.startswith("garment."), warnings)
         p = os.path.join(out_dir, f"{stem}.{f}")
@@ -341,8 +341,9 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
     if preview:
         p = preview if isinstance(preview, str) else os.path.join(out_dir, f"{stem}.preview.png")
         outputs["preview"] = save_png(render_preview(result), p)
-    result.state["output_report"] = rig_report(result, rig)
-    manifest = result.manifest(outputs)
+    manifest = result.manifest(outputs, fallbacks)
+    manifest["warnings"] += [w for w in warnings if w not in manifest["warnings"]]
+    manifest.update(rig_report(result, rig))
     mp = os.path.join(out_dir, f"{stem}.result.json")
     check_not_input(mp, inputs)
     outputs["manifest"] = mp
@@ -354,8 +355,8 @@ def write_outputs(result, out_dir: str, formats=("obj", "glb"), rigged: bool = T
 def render_preview(result, size: int = 320) -> np.ndarray:
     """Row 1: the garments as given, around the proxy fitted inside them (what the SDK understood).
     Row 2: the dressed character."""
-    body = result.state["body"]
-    gfit = result.state["garment_fit"]
+    body = result.body
+    gfit = result.garment_fit
     proxy_in = gfit.vertices(body)
     before = [(proxy_in, body.faces, BODY_RGB)] + [
         (g.vertices, g.faces, GARMENT_RGB[i % len(GARMENT_RGB)]) for i, g in enumerate(result.garments)]

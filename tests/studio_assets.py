@@ -156,6 +156,17 @@ def make_studio_garment(folder: str) -> str:
     return p
 
 
+def writer_result(garments: list, vertices: list, character, metrics: dict | None = None):
+    """A DressResult holding only what the writer reads for a character with a skin (garments,
+    drape, character); the stage results stay empty."""
+    from sdk.cache import StageLog
+    from sdk.pipeline import DressOptions, DressResult
+
+    return DressResult(garments=garments, vertices=vertices, character=character, log=StageLog(),
+                       metrics=dict(metrics or {}), garment_corr=None, garment_fit=None, body_corr=None,
+                       character_fit=None, cloth=None, cloth_key="", body=None, options=DressOptions(cache_dir=None))
+
+
 def make_drape(path: str = DRAPE) -> None:
     """The demo t-shirt dressed on the demo character with the demo's options (float32)."""
     import sdk

@@ -8,9 +8,9 @@ import zipfile
 
 import pytest
 
+from plugins.blender.build_zip import build
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
-sys.path.insert(0, os.path.join(ROOT, "plugins", "blender"))
-from build_zip import build  # noqa: E402
 
 
 def _runner():

@@ -15,14 +15,12 @@ import numpy as np
 import pytest
 
 import gltf_check
-from sdk.cache import StageLog
 from sdk.io import load_character, load_garment, load_mesh
 from sdk.io.gltf import _world_matrices, read_gltf
 from sdk.io.gltf_write import read_source, source_image_bytes
 from sdk.outputs import write_outputs
-from sdk.pipeline import DressResult
 from sdk.schemas import validate
-from studio_assets import DRAPE, make_studio_character, make_studio_garment
+from studio_assets import DRAPE, make_studio_character, make_studio_garment, writer_result
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BLENDER_PY = os.path.join(ROOT, ".venv-blender", "bin", "python")
@@ -39,7 +37,7 @@ def studio(tmp_path_factory):
     # metrics belong to the dressing run (test_pipeline.py); here they only fill the manifest's schema
     metrics = {"interpenetration_ratio": 0.0, "clipping_faces": 0.0, "poke_through_count": 0,
                "poke_through_max_mm": 0.0, "slid": None}
-    res = DressResult([load_garment(gpath)], [drape], load_character(char), StageLog(), metrics, {})
+    res = writer_result([load_garment(gpath)], [drape], load_character(char), metrics)
     out = d / "out"
     outputs = write_outputs(res, str(out), formats=FORMATS, preview=False, rest_obj=True)
     return SimpleNamespace(info=info, char=char, garment=gpath, drape=drape, res=res, out=out, outputs=outputs,
@@ -360,7 +358,7 @@ def test_gltf_garment_keeps_its_materials_and_gltf_character_its_image_files(stu
     src = read_source(char)
     assert all("uri" in im for im in src.js["images"])
     g = load_garment(studio.outputs["garment.glb"])
-    res = DressResult([g], [g.vertices], load_character(char), StageLog(), {}, {})
+    res = writer_result([g], [g.vertices], load_character(char))
     out = write_outputs(res, str(tmp_path / "out"), formats=("glb", "gltf"), preview=False)
     o = read_source(out["glb"])
     for i in range(len(src.js["images"])):
@@ -391,7 +389,7 @@ def test_unrigged_scene_on_an_obj_character(studio, tmp_path):
     ch = load_character(studio.char)
     p = str(tmp_path / "hero.obj")
     save_mesh(ch.mesh, p)
-    res = DressResult([load_garment(studio.garment)], [studio.drape], load_character(p), StageLog(), {}, {})
+    res = writer_result([load_garment(studio.garment)], [studio.drape], load_character(p))
     out = write_outputs(res, str(tmp_path / "out"), formats=("glb",), rigged=False, preview=False)
     o = read_source(out["glb"])
     assert [m["name"] for m in o.js["meshes"]] == ["hero", "studio_tshirt"] and "skins" not in o.js

@@ -13,24 +13,25 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
+from ..errors import OptionsError
+from ..body.parts import LR_PAIRS
 from ..geometry import SurfaceIndex
+from ..mesh import check_arrays
+from ..solve.humanoid import check_upright
 from ..models import OnnxSession
 from ..render import Renderer, fit_rig
 from ..render.netinput import WORLD_LEFT, body_net_input
 from ..render.unproject import diffuse_features, sample_vertices
-from ..results import hash_arrays, load_result, save_result
 from .noise_filter import noise_filter
+from .types import BodyCorrespondence  # noqa: F401  (re-exported: the result type)
 
 DEFAULT_MODEL_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models",
                                   "body_corr.onnx")
 N_PARTS = 24
-#: sided SMPL-24 parts (left, right) pairs: part ids of sdk.body's joint order
-LR_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21), (22, 23))
 _LEFT = np.array([l for l, _ in LR_PAIRS])
 _RIGHT = np.array([r for _, r in LR_PAIRS])
 _MIRROR_PART = np.arange(N_PARTS)
@@ -61,42 +62,6 @@ class BodyCorrOptions:
     side_vote: bool = True
     vote_whole_limb: bool = True
     filter_relative: bool = False
-
-
-@dataclass
-class BodyCorrespondence:
-    """Per character vertex (N): the matched proxy surface point and how far to trust it.
-
-    face_id (N,) i64 and bary (N,3) f64: proxy surface point (docs/contracts.md);
-    canonical (N,3) f64: that point in the proxy's canonical space (metres);
-    predicted (N,3) f64: the network's canonical coordinate before snapping (metres);
-    part (N,) u8: predicted sided SMPL-24 part; side_prob (N,) P(character's left);
-    confidence (N,) in [0,1]; seen (N,) bool: visible in >= 1 view (else filled by diffusion);
-    valid (N,) bool: kept by the noise filter (and seen); energy (N,): last filter energy.
-    """
-
-    face_id: np.ndarray
-    bary: np.ndarray
-    canonical: np.ndarray
-    predicted: np.ndarray
-    part: np.ndarray
-    side_prob: np.ndarray
-    confidence: np.ndarray
-    seen: np.ndarray
-    valid: np.ndarray
-    energy: np.ndarray
-    n_views: int = 0
-    filter_kept: list = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
-    model: str = ""
-    options: dict = field(default_factory=dict)
-
-    def save(self, path: str, key: str | None = None) -> str:
-        return save_result(self, path, key)
-
-    @classmethod
-    def load(cls, path: str) -> "BodyCorrespondence":
-        return load_result(cls, path)
 
 
 class BodyCorrModel(OnnxSession):
@@ -149,21 +114,9 @@ def _log_softmax(z: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _check_character(vertices, faces):
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
-        raise InvalidMeshError(f"character: vertices must be (N,3) with N >= 4, got {v.shape}")
-    if not np.isfinite(v).all():
-        raise InvalidMeshError("character: vertices contain NaN or inf")
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or not np.issubdtype(f.dtype, np.integer):
-        raise InvalidMeshError(f"character: faces must be a non-empty integer (F,3) array, got {f.shape}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InvalidMeshError(f"character: face indices out of range [0, {len(v)})")
-    ext = np.ptp(v, axis=0)
-    if ext[1] <= 0 or ext[1] < 0.3 * ext.max():
-        raise NotHumanoidError(f"character: extent (x, y, z) = {np.round(ext, 3).tolist()} m is not upright "
-                               "(y must be the up axis; load it through sdk.io)")
-    return v, f.astype(np.int64)
+    v, f = check_arrays(vertices, faces, "character", min_vertices=4)
+    check_upright(v)
+    return v, f
 
 
 def fuse_vertex_predictions(samples, coord, side, part, vertices, faces):
