@@ -124,6 +124,8 @@ class Context:
     rigged: bool
     preview: bool
     state_dir: str
+    garment_only: bool = False
+    rest_obj: bool = False
 
 
 def _file_sha(path: str) -> str:
@@ -147,7 +149,8 @@ def pair_key(outfit: dict, cdesc: dict, ctx: Context, shas: dict, job_dir: str) 
                  for pd in g.get("pins", []) if "file" in pd]
     return hash_arrays([dict(g, path=shas[g["path"]]) for g in outfit["garments"]], pin_files,
                        dict(cdesc, path=shas[cdesc["path"]]), o,
-                       {"formats": list(ctx.formats), "rigged": ctx.rigged, "preview": ctx.preview}, __version__)
+                       {"formats": list(ctx.formats), "rigged": ctx.rigged, "preview": ctx.preview,
+                        "garment_only": ctx.garment_only, "rest_obj": ctx.rest_obj}, __version__)
 
 
 def plan_job(job: dict, ctx: Context, resume: bool = True) -> Plan:
@@ -247,31 +250,16 @@ def _log_dict(log) -> dict:
 
 
 def side_stages(scope: str, assets, opts) -> tuple[dict, dict]:
-    """Run (or load) the stages of one side of the graph: scope "garment" on an outfit's
+    """Run (or load) the stages of one scope of :mod:`sdk.graph`: "garment" on an outfit's
     garments, "character" on a character (with its collider grid when frames collide with it).
     Returns (memory {(stage, key): result}, stage log)."""
+    from . import graph
     from .cache import StageCache, StageLog
+    from .stages import Outfit
 
     log = StageLog()
     cache = StageCache(opts.cache_dir, log, _Silent())
     body = _body()
-    try:
-        from . import graph
-    except ImportError:   # before the declared graph: the pipeline's own split
-        graph = None
-    if graph is None:
-        from . import pipeline as pl
-
-        if scope == "garment":
-            gs = pl.garment_stages(assets, opts, cache, body)
-            mem = {("garment_corr", gs.corr_key): gs.corr, ("garment_fit", gs.fit_key): gs.fit}
-        else:
-            cs = pl.character_stages(assets, opts, cache, body)
-            mem = {("body_corr", cs.corr_key): cs.corr, ("character_fit", cs.fit_key): cs.fit}
-            if opts.character_frames > 0:
-                mem[("character_sdf", cs.sdf_key)] = pl.character_sdf(assets, cs, cache)
-        return mem, _log_dict(log)
-    from .stages import Outfit
 
     inp = (graph.Inputs.make(Outfit.combine(assets), None, body, opts) if scope == "garment"
            else graph.Inputs.make(None, assets, body, opts))
@@ -318,7 +306,8 @@ def _pair(spec: dict, ctx: Context, ov: SideValue, cv: SideValue):
     own = _log_dict(res.log)   # the parents' stages appear here as memory hits
     res.log = merged_log(own, ov.log, cv.log)   # the manifest shows what each stage really did
     out_dir = spec["output_dir"]
-    outputs = write_outputs(res, out_dir, formats=ctx.formats, rigged=ctx.rigged, preview=ctx.preview)
+    outputs = write_outputs(res, out_dir, formats=ctx.formats, rigged=ctx.rigged, preview=ctx.preview,
+                            garment_only=ctx.garment_only, rest_obj=ctx.rest_obj)
     write_pair_record(out_dir, spec["key"], outputs)
     with open(outputs["manifest"], encoding="utf-8") as f:
         return json.load(f), own
@@ -504,7 +493,8 @@ def run_job(job, engine: str = "local", address: str | None = None, workers: int
     o = job.get("options", {})
     state_dir = os.path.join(job["output_dir"], STATE_DIR)
     ctx = Context(options=dress_options(job), formats=tuple(o.get("formats", ("obj", "glb"))),
-                  rigged=o.get("rigged", True), preview=o.get("preview", True), state_dir=state_dir)
+                  rigged=o.get("rigged", True), preview=o.get("preview", True), state_dir=state_dir,
+                  garment_only=o.get("garment_only", False), rest_obj=o.get("rest_obj", False))
     t0 = time.perf_counter()
     plan = plan_job(job, ctx, resume)
     emit = _emitter(progress, t0)

@@ -50,6 +50,7 @@ def test_obj_write_read_identical(m):
     assert sum(changed) == (1 if not np.array_equal(P[0], r.vertices[0]) else 0)
 
 
+@pytest.mark.gltf_not_validated("random joints and weights: a packing test, not an asset")
 @SETTINGS
 @given(meshes(), st.booleans())
 def test_gltf_accessor_packing_round_trip(tmp_path_factory, m, skinned):

@@ -1,13 +1,13 @@
 """Garments of the realistic corpus (NumPy + SciPy + OpenCV, no torch), deterministic from
 their spec, cached as .npz under an ignored folder.
 
-* ``draped``: a garment of our flat-panel generator (``tools/train_torch/garment_synth.py``,
+* ``draped``: a garment of our flat-panel generator (``tools/synth/garments.py``,
   seeds 5.5e6+, never the training seeds 1e6+ or the validation seeds 9e6+) cut around a
   posed proxy body, then draped on that body under gravity by our own cloth solver (bottoms
   held at the waistband, as they are worn): the rest shape a studio's garment has after
   simulation (hanging cloth, folds, loose where it is loose).
 * ``box``: a box mesh (flat front / back panels joined by seam slivers, GarmentCode's
-  pre-simulation layout) of a synthetic garment (``sdk.solve.register.synthetic``).
+  pre-simulation layout) of a synthetic garment (``tools.synth.cases``).
 * ``garmentcode``: the four public GarmentCode samples in ``shared/data/external/garments``.
 
 Each comes with what the bench needs to judge a drape without the SDK: the body it was made on
@@ -92,7 +92,7 @@ def _selected(g, kind: str, select: str, lm: dict) -> bool:
 
 def _body_instance(body, seed: int, category: str):
     """The posed proxy garment_synth cut garment ``seed`` around (its first random draws)."""
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
     rng = np.random.default_rng(seed)
     arm = float(rng.uniform(0.0, 60.0))
@@ -121,7 +121,7 @@ def _drape(body, bi, V, F, bottom: bool, held: bool):
 
 
 def _draped(spec: GarmentSpec, body) -> dict:
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
     cat = _category(spec.kind)
     ov = dict(seam_mode="welded", pockets=False, tsplit=False, flip=False, flatten=0.0)
@@ -151,7 +151,7 @@ def _draped(spec: GarmentSpec, body) -> dict:
 
 
 def _box(spec: GarmentSpec, body) -> dict:
-    from sdk.solve.register.synthetic import make_box_garment
+    from tools.synth.cases import make_box_garment
 
     g = make_box_garment(body, 5_600_000 + spec.seed, spec.kind)
     out = body.forward(g.params["pose"], g.params["betas"], g.params["transl"])
@@ -180,7 +180,7 @@ def spec_key(spec: GarmentSpec) -> str:
     """Cache key: the spec, the drape recipe version and the garment generator's source. The
     cloth solver's own changes do not invalidate a drape (the corpus is data; regenerating all
     of it costs ~10 CPU-minutes a garment): delete the cache folder to redrape."""
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
     h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION if spec.source == "draped" else 0),
                                   sort_keys=True).encode())
