@@ -193,7 +193,8 @@ def contact_sheet(rows: list, variant: str, path: Path, thumb: int = 140) -> Non
         x, y = (i % cols) * thumb, (i // cols) * h
         sheet.paste(im, (x, y + 24))
         v = r.get(variant) or {}
-        tag = "OK" if v.get("success") else ("x " + (v.get("error") or "fail")[:12] if not v.get("ok") else "x")
+        tag = ("not run" if not v else "OK" if v.get("success") else
+               "x " + (v.get("error") or "fail")[:12] if not v.get("ok") else "x")
         d.text((x + 2, y), f"{i + 1}. {r['garment']}", fill="black")
         d.text((x + 2, y + 11), f"{r['character']} {r['size'] or ''} {tag}", fill="green" if v.get("success") else "red")
     tmp = path.with_suffix(".tmp.png")

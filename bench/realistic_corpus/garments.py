@@ -102,7 +102,17 @@ def _body_instance(body, seed: int, category: str):
 
 
 HELD = BOTTOMS + ("dress",)   # held at their anchor while draping (a dress form holds a dress by its straps)
-MAX_DROP = 0.02                 # m: a drape whose anchor sank more than this fell off its body: next seed
+MAX_DROP = 0.03   # m: a drape whose upper half (front or back) sank more than this fell off its body: next seed
+
+
+def held_vertices(V: np.ndarray, F: np.ndarray, bottom: bool, z_mid: float) -> np.ndarray:
+    """What holds a garment while it drapes: a bottom's waistband; a dress's top band on its
+    front and on its back separately (a deep front neckline sits lower than the back)."""
+    if bottom:
+        return anchor_of(V, F, True)
+    front = V[:, 2] > z_mid
+    return np.nonzero(np.where(front, V[:, 1] >= V[front, 1].max() - TOP_BAND,
+                               V[:, 1] >= V[~front, 1].max() - TOP_BAND))[0]
 
 
 def _drape(body, bi, V, F, bottom: bool, held: bool):
@@ -114,7 +124,7 @@ def _drape(body, bi, V, F, bottom: bool, held: bool):
     seq = BodySequence(np.repeat(bi.vertices[None], DRAPE_FRAMES, axis=0), np.asarray(body.faces, np.int64))
     pins = None
     if held:
-        pins = Pins(anchor_of(V, F, bottom), attach_to_body=True, compliance=1e-6)
+        pins = Pins(held_vertices(V, F, bottom, float(bi.joints[0, 2])), attach_to_body=True, compliance=1e-6)
     res = simulate(V, F, V, seq, ClothOptions(material="cotton"), pins=pins)
     return res.vertices, {k: float(np.asarray(v)[-1]) for k, v in res.stats.items()
                           if k in ("mean_abs_strain", "penetrations")}
@@ -138,8 +148,10 @@ def _draped(spec: GarmentSpec, body) -> dict:
         F = np.asarray(g.faces, np.int64)
         bottom = spec.kind in BOTTOMS
         D, st = _drape(body, bi, V, F, bottom, spec.kind in HELD)
-        anc = anchor_of(V, F, bottom)
-        st["anchor_drop_m"] = float(V[anc, 1].mean() - D[anc, 1].mean())
+        # the upper half of the garment, front and back, must stay where it was cut
+        up = V[:, 1] > np.median(V[:, 1])
+        front = V[:, 2] > bi.joints[0, 2]
+        st["anchor_drop_m"] = float(max((V[m, 1] - D[m, 1]).mean() for m in (up & front, up & ~front)))
         if st["anchor_drop_m"] <= MAX_DROP:
             break
     else:
@@ -173,7 +185,7 @@ def _garmentcode(spec: GarmentSpec, shared: str) -> dict:
                 info=dict(sample=spec.kind, body_floor=0.0))
 
 
-DRAPE_VERSION = 2   # bump when the drape recipe above changes
+DRAPE_VERSION = {"dress": 3}   # per generator kind (default 2); bump when its drape recipe changes
 
 
 def spec_key(spec: GarmentSpec) -> str:
@@ -182,7 +194,7 @@ def spec_key(spec: GarmentSpec) -> str:
     of it costs ~10 CPU-minutes a garment): delete the cache folder to redrape."""
     from tools.train_torch import garment_synth as gs
 
-    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION if spec.source == "draped" else 0),
+    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION.get(spec.kind, 2) if spec.source == "draped" else 0),
                                   sort_keys=True).encode())
     if spec.source == "draped":
         with open(gs.__file__, "rb") as f:
