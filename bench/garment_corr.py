@@ -28,7 +28,6 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 from sdk.body import load_default_body  # noqa: E402
 from sdk.correspond.garment_to_proxy import GarmentCorrOptions, garment_to_proxy, load_model  # noqa: E402
@@ -37,7 +36,7 @@ from sdk.metrics import GeodesicOracle  # noqa: E402
 
 from guard import require, write_result  # noqa: E402
 
-HELD_OUT = ("tank", "skirt_flared")  # = tools/train_torch/garment_synth.HELD_OUT_CATEGORIES
+HELD_OUT = ("tank", "skirt_flared")  # = tools.synth.garments.HELD_OUT_CATEGORIES
 ARM_PARTS = set(range(16, 24))
 LEFT_PARTS = {1, 4, 7, 10, 13, 16, 18, 20, 22}
 RIGHT_PARTS = {2, 5, 8, 11, 14, 17, 19, 21, 23}
@@ -172,8 +171,7 @@ def regenerate_val(data_dir: str, per_category: int) -> list:
     import_path = os.path.join(ROOT, "tools", "train_torch", "make_garment_dataset.py")
     require(os.path.basename(os.path.normpath(data_dir)) == "val", "garment_corr",
             f"no validation garments (*.npz) in {data_dir}, and only a '.../val' folder can be regenerated")
-    sys.path.insert(0, os.path.dirname(import_path))
-    import garment_synth
+    from tools.synth import garments as garment_synth
 
     n_val = per_category * len(garment_synth.CATEGORIES)
     print(f"garment_corr: no validation garments in {data_dir}; regenerating {n_val} from their seeds", flush=True)

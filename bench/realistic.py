@@ -39,7 +39,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from bench.guard import bad_summary_fields  # noqa: E402
 from bench.realistic_corpus.corpus import PAIRS, materialise  # noqa: E402

@@ -154,7 +154,8 @@ def _dress(args, progress) -> dict:
         res = dress(run["garments"], run["character"], opts, progress=progress)
     progress.stage("outputs", "running")
     t0 = progress.clock()
-    outputs = write_outputs(res, args.output, formats=run["formats"], rigged=not args.no_rig, preview=run["preview"])
+    outputs = write_outputs(res, args.output, formats=run["formats"], rigged=not args.no_rig, preview=run["preview"],
+                            garment_only=args.garment_only, rest_obj=args.rest_obj)
     progress.stage("outputs", "done", progress.clock() - t0)
     return res.manifest(outputs)
 
@@ -211,8 +212,13 @@ def _add_output_options(q, output_required: bool = True) -> None:
                    help="fabric preset for every garment: cotton, denim, silk, jersey, leather, wool, polyester "
                         "(schemas/materials.json)")
     q.add_argument("--preview", metavar="PNG", help="preview image path, .png (default: in the output folder)")
-    q.add_argument("--format", action="append", choices=["obj", "glb"],
-                   help="output format, repeatable (default: both obj and glb)")
+    q.add_argument("--format", action="append", choices=["obj", "glb", "gltf", "garment.glb", "garment.gltf"],
+                   help="output format, repeatable (default: both obj and glb); glb/gltf: the character's file "
+                        "with the garment added, bound to its skin; garment.glb/.gltf: the garment alone on a "
+                        "copy of the character's skeleton")
+    q.add_argument("--garment-only", action="store_true",
+                   help="write glb/gltf as the garment alone, skinned to the character's skeleton")
+    q.add_argument("--rest-obj", action="store_true", help="also write the garment in the bind pose (OBJ)")
     q.add_argument("--no-rig", action="store_true", help="do not skin the garment in the GLB")
     q.add_argument("--frames", type=int, default=30, metavar="N",
                    help="transition frames from the proxy body to the character, 2-500 (default: 30)")

@@ -57,7 +57,7 @@ def test_manifest_and_preview(run):
 def test_resize_reruns_only_the_cloth_stage(run):
     res, _, opts = run
     big = sdk.resize(res, 1.1)
-    assert big.log.cache["cloth"] in ("miss", "computed")
+    assert big.log.cache["cloth_resize"] in ("miss", "computed") and "cloth" not in big.log.cache
     for s in ("garment_corr", "garment_fit", "body_corr", "character_fit"):
         assert big.log.cache[s] == "hit"
     assert big.log.timings_s["total"] < 0.6 * res.log.timings_s["total"]
@@ -75,6 +75,10 @@ def test_rigged_glb_uses_the_character_skeleton(run):
     assert g.skin is not None
     assert g.skin.joint_names == ch.skin.joint_names
     np.testing.assert_allclose(g.skin.weights.sum(1), 1.0, atol=1e-5)
+    # the character's own skin: same inverse bind matrices, its mesh first and unchanged
+    np.testing.assert_allclose(g.skin.inverse_bind, ch.skin.inverse_bind, atol=1e-7)
+    np.testing.assert_allclose(g.vertices[:ch.n_vertices], ch.frame.to_file(ch.vertices), atol=1e-6)
+    assert json.load(open(outputs["manifest"]))["rig"]["unskin_residual_max_m"] < 1e-5
 
 
 def test_warm_run_hits_every_stage(run):
@@ -159,16 +163,15 @@ def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):
     from sdk.solve.transition import make_transition
 
     res, _, _ = run
-    st = res.state
     g = load_garment(DEMO_GARMENT)
     strap = _strap(g)
     hem = np.nonzero(g.vertices[:, 1] < g.vertices[:, 1].min() + 0.01)[0][:12]
     assert 10 < len(strap) < 400
-    outfit = sdk.pipeline.combine_garments([g])
-    seq = make_transition(st["body"], st["garment_fit"].params(), st["character_fit"].params(), n_transition=10,
+    outfit = stages.Outfit.combine([g])
+    seq = make_transition(res.body, res.garment_fit.params(), res.character_fit.params(), n_transition=10,
                           n_static=0, character_frames=0)
     g.pins = [PinSpec(indices=tuple(strap)), PinSpec(indices=tuple(hem), mode="fix")]
-    p = stages.cloth_pins(outfit, [g], np.zeros(0, np.int64), seq, g.vertices)
+    p = stages.cloth_pins(outfit, np.zeros(0, np.int64), seq, g.vertices)
     r = simulate(g.vertices, g.faces, g.vertices, seq, ClothOptions(keep_frames=True, **stages.QUALITY["draft"]),
                  pins=p)
     target = stages.riding_targets(g.vertices[strap], seq)          # (T,K,3)
@@ -183,7 +186,13 @@ def test_pinned_strap_rides_on_its_body_point_across_the_transition(run):
     d_start = SurfaceIndex.build(seq.vertices[0], seq.faces).query(g.vertices[strap])[0]
     d_end = SurfaceIndex.build(seq.vertices[-1], seq.faces).query(r.frames[-1, strap])[0]
     assert np.abs(d_end - d_start).max() < 2e-3
-    assert np.abs(r.frames[:, hem] - g.vertices[hem]).max() < 2e-3
+    # fixed vertices hold their file position, except where the moving body itself reaches them
+    # (contact wins over a pin: cloth is never left inside the body)
+    dev = np.linalg.norm(r.frames[:, hem] - g.vertices[hem], axis=2)
+    assert np.median(dev) < 1e-4
+    for k, j in zip(*np.nonzero(dev > 2e-3)):
+        d_body = SurfaceIndex.build(seq.vertices[k], seq.faces).query(g.vertices[hem][j:j + 1])[0][0]
+        assert d_body < 0.01, (k, j, dev[k, j], d_body)
 
 
 def test_pins_from_the_cli_and_job_schema(run, tmp_path, capsys):

@@ -41,7 +41,7 @@ def test_hash_is_content_based():
 def test_model_id_follows_content_not_size(tmp_path):
     """Stage cache keys carry the model's content id: a retrained model of the same size must
     not reuse results of the old one."""
-    from sdk.stages import _file_id
+    from sdk.results import file_id as _file_id
 
     a, b = tmp_path / "m.onnx", tmp_path / "n" / "m.onnx"
     b.parent.mkdir()
