@@ -28,14 +28,12 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 from guard import write_result  # noqa: E402  (bench/guard.py)
 
 import sdk.body as sb  # noqa: E402
@@ -45,8 +43,8 @@ from sdk.solve.register import (CharacterFitOptions, GarmentFitOptions,  # noqa:
 from sdk.solve.register.fit import _orient_normals, initial_alignment  # noqa: E402
 from sdk.solve.register.geom import boundary_vertices  # noqa: E402
 from sdk.solve.register.limits import joint_limits  # noqa: E402
-from sdk.solve.register.synthetic import (corrupt_correspondences, make_character,  # noqa: E402
-                                          make_garment)
+from tools.synth.cases import (corrupt_correspondences, make_character,  # noqa: E402
+                               make_garment)
 from sdk.solve.register.terms import bary_matrix  # noqa: E402
 
 
@@ -171,7 +169,7 @@ def main():
                      CharacterFitOptions(corres_sigma=None))]
             for src, fid, bary, w, opt in srcs:
                 t = time.perf_counter()
-                idx = net.char_index if src == "network_predicted" else case.corr_index
+                idx = np.arange(len(net.weight)) if src == "network_predicted" else case.corr_index
                 fit = fit_to_character(body, case.vertices, case.faces, idx, fid, bary, w, options=opt)
                 dt = time.perf_counter() - t + {"corrupted_plus_noise_filter": t_nf,
                                                 "network_predicted": t_net}.get(src, 0.0)

@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
+from bench import guard
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
-sys.path.insert(0, os.path.join(ROOT, "bench"))
-import guard  # noqa: E402
 
 
 def test_nan_and_empty_summaries_are_found_rows_may_hold_nan():

@@ -7,14 +7,15 @@ and units. Input files are never modified; outputs are written atomically.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InvalidMeshError, OptionsError
 from ..mesh import Frame, Mesh, vertex_normals
 from .atomic import write_bytes_atomic, write_text_atomic
-from .gltf import read_gltf, split_seams, write_glb
+from .gltf import read_gltf
+from .gltf_write import split_seams, uv_to_gltf, write_glb
 from .obj import decode_obj, format_obj, parse_obj
 from .paths import check_not_input
 from .ply import read_ply
@@ -161,7 +162,7 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
         write_bytes_atomic(path, text.encode(getattr(mesh.source_layout, "encoding", "utf-8")))
     elif ext == ".glb":
         src, faces, uv = split_seams(mesh)
-        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv,
+        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv_to_gltf(mesh, uv),
                           "normals": mesh.frame.directions_to_file(vertex_normals(V, mesh.faces))[src],
                           "source_index": src}])
     else:
@@ -173,8 +174,20 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
     return path
 
 
+class _OnMesh:
+    """Something made of a ``mesh``: its vertices (N,3) m and faces (F,3)."""
+
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.mesh.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.mesh.faces
+
+
 @dataclass
-class Garment:
+class Garment(_OnMesh):
     """A garment to dress: its mesh plus per-vertex piece and layer ids.
 
     piece (N,) int: face group when the file has groups, else connected component.
@@ -191,28 +204,12 @@ class Garment:
     materials: dict = field(default_factory=dict)
     pins: list = field(default_factory=list)
 
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
-
 
 @dataclass
-class Character:
+class Character(_OnMesh):
     """A character to dress: its mesh (with its skin when the file had one)."""
 
     mesh: Mesh
-
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.mesh.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.mesh.faces
 
 
 def garment_from_mesh(mesh: Mesh, layer: int = 0, material: str = "cotton") -> Garment:
@@ -244,8 +241,3 @@ def load_garment(path, units: str = "auto", up: str = "y", layer: int = 0, mater
 def load_character(path, units: str = "auto", up: str = "auto") -> Character:
     """Load a posed character; up='auto' detects z-up exports of standing characters."""
     return Character(mesh=load_mesh(path, units=units, up=up, what="character"))
-
-
-def with_frame_identity(mesh: Mesh) -> Mesh:
-    """The mesh as if it had been authored in the internal frame (used for generated assets)."""
-    return replace(mesh, frame=Frame())
