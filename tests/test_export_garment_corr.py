@@ -2,6 +2,8 @@
 
 Skipped without torch; also runnable as a script: PYTHONPATH=. python tests/test_export_garment_corr.py
 """
+import os
+
 import numpy as np
 import pytest
 
