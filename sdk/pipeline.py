@@ -150,6 +150,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     fkey = hash_arrays(gkey, "fit_inside_v2", asdict(GarmentFitOptions()), asdict(GarmentFitOptions.box_mesh()))
     gfit = cache.run("garment_fit", fkey, stages.ProxyFit,
                      lambda: stages.fit_garment(outfit["vertices"], outfit["faces"], gcorr, body))
+    log.warnings.extend(gfit.warnings())
 
     ckey = hash_arrays(character.vertices, character.faces, stages.body_model_id(opts.correspondence))
     bcorr = cache.run("body_corr", ckey, stages.BodyCorrespondence,

@@ -26,10 +26,17 @@ class Priors:
     the mean), shape_box squared excess of |beta| over shape_radius (the linear shape space
     extrapolates into monsters beyond ~3 sd), scale ||s-1||^2,
     pose_limits rad^2 of violation, pose_l2 rad^2 (non-root joints), disp mean |d|^2 (m^2),
-    disp_lap mean |L d|^2 (m^2)."""
+    disp_lap mean |L d|^2 (m^2); shape_ball relu(||beta|| - shape_norm)^2 (betas are N(0, I)
+    over the proxy's population, so ||beta|| is the Mahalanobis distance to its mean);
+    pose_rest (J,) per-joint weights of |theta_j|^2 (rad^2): holds joints at the rest pose.
+
+    """
     shape: float = 0.0
     shape_box: float = 0.0          # sum relu(|beta| - shape_radius)^2: keeps betas realistic
     shape_radius: float = 3.0
+    shape_ball: float = 0.0
+    shape_norm: float = 6.0
+    pose_rest: np.ndarray | None = None
     scale: float = 0.0
     pose_limits: float = 0.0
     pose_l2: float = 0.0
@@ -94,6 +101,21 @@ class Objective:
             total += pr.shape_box * parts["shape_box"]
             if want_grad:
                 grads["betas"] = grads["betas"] + 2.0 * pr.shape_box * ex * np.sign(b)
+        if pr.shape_ball:
+            b = p["betas"]
+            nb = float(np.linalg.norm(b))
+            ex = max(nb - pr.shape_norm, 0.0)
+            parts["shape_ball"] = ex * ex
+            total += pr.shape_ball * parts["shape_ball"]
+            if want_grad and ex > 0:
+                grads["betas"] = grads["betas"] + 2.0 * pr.shape_ball * ex * b / nb
+        if pr.pose_rest is not None:
+            q = p["pose"]
+            m = np.asarray(pr.pose_rest, np.float64)[:, None]
+            parts["pose_rest"] = float(np.sum(m * q * q))
+            total += parts["pose_rest"]
+            if want_grad:
+                grads["pose"] = grads["pose"] + 2.0 * m * q
         if pr.scale and p["scale"] is not None:
             ds = p["scale"] - 1.0
             parts["scale"] = float(ds @ ds)

@@ -50,6 +50,17 @@ class ProxyFit(_FitResult):
     def vertices(self, body) -> np.ndarray:
         return body.forward(self.theta_c, self.beta_c, self.transl).vertices
 
+    def warnings(self) -> list:
+        """What a result should say about this fit: a proxy outside the body population (see
+        sdk.solve.register.common.plausibility) is never passed on silently."""
+        p = self.stats.get("plausibility")
+        if not p or p.get("ok", True):
+            return []
+        return [f"garment fit: the proxy fitted inside the garment is not a plausible body (max |beta| "
+                f"{p['max_abs_beta']:.2f} > {p['beta_abs_bound']:.1f} or ||beta|| {p['beta_norm']:.2f} > "
+                f"{p['beta_norm_bound']:.2f} or joint limits exceeded by {p['pose_limit_excess_rad']:.2f} rad "
+                f"at {p['worst_joint']}{', after a retry' if p.get('retried') else ''}); the drape may be wrong"]
+
 
 @dataclass
 class ProxyDFit(_FitResult):

@@ -169,7 +169,7 @@ def make_garment(body, seed: int, kind: str = "shirt", ease: tuple = (0.008, 0.0
     # fold, crotch, armpit), which would leave the generating body "outside" its own garment:
     # halve the ease around such spots until the generating body is fully inside
     from scipy.spatial import cKDTree
-    from .fit import _orient_normals, proxy_outside_garment
+    from .inside import _orient_normals, proxy_outside_garment
     from .geom import boundary_vertices
     from .terms import bary_matrix
     Sg = bary_matrix(body.faces, fid, bary, body.V)
