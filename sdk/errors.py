@@ -23,6 +23,16 @@ class NotHumanoidError(LuivitonError, ValueError):
     """A character mesh does not look like an upright humanoid (proportions, no limbs...)."""
 
 
+class CharacterFacingError(NotHumanoidError):
+    """A character does not face +z (the SDK's convention): ``yaw_deg`` is the measured turn
+    about the vertical axis (degrees, +z towards +x), ``facing`` the nearest axis ('+x', '-z', ...)."""
+
+    def __init__(self, message: str, yaw_deg: float, facing: str):
+        super().__init__(message)
+        self.yaw_deg = yaw_deg
+        self.facing = facing
+
+
 class ModelFileError(LuivitonError, IOError):
     """A shipped or user-supplied model file (body .npz/.pkl, .onnx) is missing or malformed."""
 

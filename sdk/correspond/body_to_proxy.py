@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
+from ..errors import CharacterFacingError, InvalidMeshError, ModelFileError, NotHumanoidError, OptionsError
 from ..geometry import SurfaceIndex
 from ..render import Renderer, fit_rig
 from ..render.netinput import WORLD_LEFT, body_net_input
@@ -60,6 +60,7 @@ class BodyCorrOptions:
     side_vote: bool = True
     vote_whole_limb: bool = True
     filter_relative: bool = False
+    check_facing: bool = True
 
 
 @dataclass
@@ -86,6 +87,8 @@ class BodyCorrespondence:
     energy: np.ndarray
     n_views: int = 0
     filter_kept: list = field(default_factory=list)
+    facing_yaw_deg: float | None = None          # measured facing (0 = +z; see facing_yaw)
+    facing_residuals: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     model: str = ""
     options: dict = field(default_factory=dict)
@@ -234,6 +237,57 @@ def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weig
     return out
 
 
+_CENTRAL = np.array([0, 3, 6, 9, 12, 15])   # pelvis, spine1-3, neck, head
+_AXES = {0: "+z", 90: "+x", 180: "-z", -90: "-x", -180: "-z"}
+
+
+def _yaw_fit(pred, v, w):
+    """Weighted Kabsch of canonical points ``pred`` onto world points ``v`` (both (N,3) m):
+    (yaw degrees of the fitted rotation, +z towards +x; weighted median residual m)."""
+    ww = w / w.sum()
+    P, Q = pred - ww @ pred, v - ww @ v
+    U, _, Vt = np.linalg.svd((Q * ww[:, None]).T @ P)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    R = U @ D @ Vt
+    r = np.linalg.norm(P @ R.T - Q, axis=1)
+    o = np.argsort(r)
+    med = float(r[o][np.searchsorted(np.cumsum(ww[o]), 0.5)])
+    fwd = R @ np.array([0.0, 0.0, 1.0])
+    return float(np.degrees(np.arctan2(fwd[0], fwd[2]))), med
+
+
+def facing_yaw(samples, model, g, cams, v, f, body_height: float) -> tuple[float, dict]:
+    """Which way the character faces, from the network told each of four facings (+z, +x, -z,
+    -x: the hint is the character's left in camera space, so the same renders serve): each
+    candidate's canonical predictions are fitted rigidly to the character; told the wrong
+    facing, the network's sides contradict the geometry and the fit's residual grows. Returns
+    (the best candidate's yaw in degrees, +z towards +x; per-candidate residuals m). On the demo
+    character told the right facing the residual is 7.8 cm, 90 degrees off 8.3 / 12.2 cm (the
+    two sides), backwards 13.8 cm; turned +-30 degrees the nearest candidate still wins."""
+    res = {}
+    for cand in (0, 90, 180, -90):
+        a = np.radians(cand)
+        coord, side, part = run_network(model, body_net_input(g, cams, (np.cos(a), 0.0, -np.sin(a))),
+                                        mirror_tta=False)
+        c, sp, _, spread, seen = fuse_vertex_predictions(samples, coord, side, part, v, f)
+        pred = np.c_[np.abs(c[:, 0]) * np.where(sp >= 0.5, 1.0, -1.0), c[:, 1:]] * body_height
+        w = np.where(seen, np.exp(-spread / 0.03), 0.0) + 1e-12
+        res[cand] = _yaw_fit(pred, v, w)
+    best = min(res, key=lambda k: res[k][1])
+    return float(best), {str(k): round(r[1], 4) for k, r in res.items()}
+
+
+def check_facing(yaw: float) -> None:
+    """Raise CharacterFacingError unless ``yaw`` (degrees, a multiple of 90) is 0."""
+    if yaw == 0:
+        return
+    facing = _AXES[int(yaw)]
+    raise CharacterFacingError(
+        f"character faces {facing} (turned about {yaw:.0f} degrees about the vertical axis from +z); "
+        f"it would be dressed backwards or sideways: rotate it by {-yaw:.0f} degrees about y so it faces +z",
+        yaw_deg=yaw, facing=facing)
+
+
 def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCorrOptions | None = None,
                   model: BodyCorrModel | None = None, renderer: Renderer | None = None) -> BodyCorrespondence:
     """Correspondence of every character vertex (N,3) m to the proxy ``body`` (sdk.body model)."""
@@ -263,6 +317,13 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     samples = sample_vertices(g, cams, v, f)
     c_abs, side_p, part_lp, spread, seen = fuse_vertex_predictions(samples, coord, side, part, v, f)
     tm["unproject"] = time.perf_counter() - t
+    yaw, facing_res = None, {}
+    if opt.facing_hint and opt.check_facing:
+        t = time.perf_counter()
+        yaw, facing_res = facing_yaw(samples, model, g, cams, v, f, body.height)
+
+        tm["facing"] = time.perf_counter() - t
+        check_facing(yaw)
 
     t = time.perf_counter()
     part_id = part_lp.argmax(1).astype(np.uint8)
@@ -311,5 +372,6 @@ def body_to_proxy(vertices: np.ndarray, faces: np.ndarray, body, options: BodyCo
     tm["total"] = time.perf_counter() - t0
     return BodyCorrespondence(face_id=face_id, bary=bary, canonical=matched, predicted=pred, part=part_id,
                               side_prob=side_p, confidence=conf, seen=seen, valid=valid, energy=energy,
-                              n_views=len(cams), filter_kept=kept, timings={k: round(x, 4) for k, x in tm.items()},
+                              n_views=len(cams), filter_kept=kept, facing_yaw_deg=yaw, facing_residuals=facing_res,
+                              timings={k: round(x, 4) for k, x in tm.items()},
                               model=getattr(model, "hash", ""), options=dataclasses.asdict(opt))
