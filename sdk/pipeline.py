@@ -116,6 +116,18 @@ def combine_garments(garments: list) -> dict:
             "layer": np.concatenate(layer), "piece_names": names, "offsets": offs}
 
 
+#: face-level clean-up after the drape (sdk.solve.cloth.cleanup): no cloth face inside the character
+CLEANUP = None   # "faces_v1" turns it on; off: on the demo it is slow (minutes) and raises strain (3.1 -> 5.6 %)
+
+
+def _cleaned(cloth, character, colliders):
+    from .solve.cloth.cleanup import clean_result
+
+    if not CLEANUP:
+        return cloth
+    return clean_result(cloth, character.vertices, character.faces, inside=colliders.inside)
+
+
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
                memory: dict | None = None, resize_from=None) -> DressResult:
     """Run (or load from the cache) every stage; see the module docstring.
@@ -169,19 +181,19 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                      lambda: stages.CharacterSDF.build(character))))
     materials = [g.material if opts.material is None else opts.material for g in garments]
     clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"],
-                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
+                        {"cloth_stage": 5, "cleanup": CLEANUP, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
     if resize_from is None:
         cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts, prog,
-                                               gcorr, colliders))
+                          lambda: _cleaned(stages.drape(outfit, garments, materials, gfit, cfit, character, body, opts,
+                                                        prog, gcorr, colliders), character, colliders))
     else:
         prev_key, prev = resize_from
         clkey = hash_arrays(prev_key, "resize", {"size": opts.size})
         cloth = cache.run("cloth", clkey, stages.ClothResult,
-                          lambda: stages.settle_resized(prev, outfit, garments, materials, cfit, character, body, opts,
-                                                        colliders, gcorr))
+                          lambda: _cleaned(stages.settle_resized(prev, outfit, garments, materials, cfit, character,
+                                                                 body, opts, colliders, gcorr), character, colliders))
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "
