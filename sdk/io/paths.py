@@ -73,3 +73,30 @@ def check_writable_dir(path: str, what: str = "output") -> None:
         os.unlink(tmp)
     except OSError as e:
         raise OptionsError(f"{what}: cannot write to {path} ({e.strerror or type(e).__name__})") from None
+
+
+def check_output_file(path: str, what: str, suffixes: tuple[str, ...] = ()) -> None:
+    """An output file path: one of ``suffixes`` (lower-case, with the dot) when given, not a
+    folder, its folder creatable and writable (:func:`check_writable_dir`)."""
+    if suffixes and os.path.splitext(path)[1].lower() not in suffixes:
+        raise OptionsError(f"{what}: {path} must end in {' or '.join(suffixes)}")
+    if os.path.isdir(path):
+        raise OptionsError(f"{what}: {path} is a folder, expected a file path")
+    check_writable_dir(os.path.dirname(os.path.abspath(path)), what)
+
+
+def output_stem(garment_names: list, character_name: str) -> str:
+    """The name every file of a dressing result starts with (``sdk.outputs.write_outputs``):
+    ``<garment>[+<garment>...]_on_<character>``; mesh names are the input files' stems."""
+    return f"{'+'.join(garment_names)}_on_{character_name}"
+
+
+def check_results_not_inputs(out_dir: str, stem: str, inputs, what: str = "output") -> None:
+    """Every result file is ``<out_dir>/<stem>.*``: refuse, before any work and whatever formats
+    are asked for, when such a name is an input file (also through a link already there)."""
+    d = os.path.realpath(out_dir)
+    names = set(os.listdir(d)) if os.path.isdir(d) else set()
+    names |= {os.path.basename(p) for p in inputs if p and os.path.dirname(os.path.realpath(p)) == d}
+    for n in sorted(names):
+        if n.startswith(stem + "."):
+            check_not_input(os.path.join(d, n), inputs, what)
