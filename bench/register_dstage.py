@@ -15,14 +15,12 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import sdk.body as sb  # noqa: E402
 from sdk.metrics import chamfer_distance  # noqa: E402
@@ -32,7 +30,7 @@ from sdk.solve.register import CharacterFit, CharacterFitOptions, ProxyDFit  # n
 from sdk.solve.register.dstep import displacement_step  # noqa: E402
 from sdk.solve.register.geom import coarse_basis, uniform_laplacian  # noqa: E402
 from sdk.solve.register.optim import StageReport, diag_scales, run_lbfgs  # noqa: E402
-from sdk.solve.register.synthetic import corrupt_correspondences, make_character  # noqa: E402
+from tools.synth.cases import corrupt_correspondences, make_character  # noqa: E402
 
 # each variant: runtime CharacterFitOptions fields + this bench's d-stage knobs (DSTAGE_KNOBS)
 VARIANTS = {

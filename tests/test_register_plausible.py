@@ -11,7 +11,7 @@ from sdk.errors import OptionsError
 from sdk.geometry import SurfaceIndex
 from sdk.solve.register import CharacterFitOptions, GarmentFitOptions, ProxyFit, fit_inside_garment
 from sdk.solve.register.common import population_norm
-from sdk.solve.register.synthetic import make_garment
+from tools.synth.cases import make_garment
 from sdk.solve.register.terms import bary_matrix
 
 # the priors before this issue: a 1e-5 shape box, no Mahalanobis ball, soft limits, no rest hold

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tools.train_torch import synth
+from tools.synth import bodies as synth
 
 EXTERNAL = "shared/data/external/bodies"   # relative to the folder above the repository
 

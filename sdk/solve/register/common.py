@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import InvalidMeshError, OptionsError
+from ...errors import OptionsError
+from ...mesh import check_arrays
 from .init import init_pose_by_parts, robust_similarity, root_alignment
 from .optim import whitening, run_lbfgs
 
@@ -64,17 +65,7 @@ def plausibility(body, params: dict, lo: np.ndarray, hi: np.ndarray, slack: floa
 
 def check_mesh(v, f, what):
     """(N,3) float64 vertices and (F,3) int64 faces, or InvalidMeshError naming ``what``."""
-    v = np.asarray(v, dtype=np.float64)
-    f = np.asarray(f, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-        raise InvalidMeshError(f"{what}: vertices must be a non-empty (N,3) array, got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise InvalidMeshError(f"{what}: vertices contain NaN or inf")
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-        raise InvalidMeshError(f"{what}: faces must be a non-empty (F,3) array, got {f.shape}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InvalidMeshError(f"{what}: face indices out of range [0, {len(v)})")
-    return v, f
+    return check_arrays(v, f, what)
 
 
 def check_corr(body, face_id, bary, weight, n, what):
