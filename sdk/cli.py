@@ -154,7 +154,8 @@ def _dress(args, progress) -> dict:
         res = dress(run["garments"], run["character"], opts, progress=progress)
     progress.stage("outputs", "running")
     t0 = progress.clock()
-    outputs = write_outputs(res, args.output, formats=run["formats"], rigged=not args.no_rig, preview=run["preview"])
+    outputs = write_outputs(res, args.output, formats=run["formats"], rigged=not args.no_rig, preview=run["preview"],
+                            garment_only=args.garment_only, rest_obj=args.rest_obj)
     progress.stage("outputs", "done", progress.clock() - t0)
     return res.manifest(outputs)
 
@@ -173,7 +174,11 @@ def _batch(args, progress) -> dict:
     job = load_job(args.job)            # schema errors name the field, before any pair runs
     check_writable_dir(job["output_dir"], f"{args.job}: output_dir")
 
-    return run_job(args.job, quiet=True, progress=progress)
+    def events(ev: dict) -> None:       # the batch's events, on the command's clock and reporter
+        progress.emit(ev["event"], **{k: v for k, v in ev.items() if k not in ("v", "event", "t")})
+
+    return run_job(args.job, engine=args.engine, address=args.address, workers=args.workers,
+                   resume=args.resume, progress=events)
 
 
 def _cache(args, progress) -> dict:
@@ -211,8 +216,13 @@ def _add_output_options(q, output_required: bool = True) -> None:
                    help="fabric preset for every garment: cotton, denim, silk, jersey, leather, wool, polyester "
                         "(schemas/materials.json)")
     q.add_argument("--preview", metavar="PNG", help="preview image path, .png (default: in the output folder)")
-    q.add_argument("--format", action="append", choices=["obj", "glb"],
-                   help="output format, repeatable (default: both obj and glb)")
+    q.add_argument("--format", action="append", choices=["obj", "glb", "gltf", "garment.glb", "garment.gltf"],
+                   help="output format, repeatable (default: both obj and glb); glb/gltf: the character's file "
+                        "with the garment added, bound to its skin; garment.glb/.gltf: the garment alone on a "
+                        "copy of the character's skeleton")
+    q.add_argument("--garment-only", action="store_true",
+                   help="write glb/gltf as the garment alone, skinned to the character's skeleton")
+    q.add_argument("--rest-obj", action="store_true", help="also write the garment in the bind pose (OBJ)")
     q.add_argument("--no-rig", action="store_true", help="do not skin the garment in the GLB")
     q.add_argument("--frames", type=int, default=30, metavar="N",
                    help="transition frames from the proxy body to the character, 2-500 (default: 30)")
@@ -269,6 +279,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=_demo)
     q = sub.add_parser("batch", help="run a job file: garments x characters (schemas/job.schema.json)")
     q.add_argument("job", help="job file (JSON)")
+    q.add_argument("--engine", default="local", choices=["local", "ray"],
+                   help="local: this process (or --workers processes); ray: Ray tasks (pip install 'luiviton[ray]')")
+    q.add_argument("--address", help="Ray cluster to join (auto, or ray://head:10001); default: a local instance")
+    q.add_argument("--workers", type=int, help="processes (local engine) or CPUs of the local Ray instance")
+    q.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="skip pairs whose outputs are complete and valid (default); --no-resume redoes every pair")
     _add_report_options(q)
     q.set_defaults(func=_batch)
     q = sub.add_parser("models", help="list the ONNX models in use, or verify them ('models verify')")
@@ -330,16 +346,16 @@ def format_summary(m: dict) -> str:
 
 
 def _format_batch(s: dict) -> str:
-    ok = sum(r["ok"] for r in s["results"])
-    lines = [f"batch: {ok} / {len(s['results'])} pairs dressed"]
-    for r in s["results"]:
-        g = " + ".join(os.path.basename(x) for x in r["garments"])
-        what = f"{g} on {os.path.basename(r['character'])}"
-        if r["ok"]:
-            ip = r.get("metrics", {}).get("interpenetration_ratio")
-            lines.append(f"  ok      {what}  (interpenetration {100 * ip:.2f} %)" if ip is not None else f"  ok  {what}")
+    c = s["counts"]
+    lines = [f"batch ({s['engine']}): {c['done']} dressed, {c['skipped']} already done, {c['failed']} failed "
+             f"of {c['pairs']} pairs in {s['wall_s']:.1f} s; summary {os.path.join(s['output_dir'], 'job.result.json')}"]
+    for p in s["pairs"]:
+        if p["status"] == "failed":
+            lines.append(f"  failed  {p['name']}: {p['error']}: {p['message']}")
         else:
-            lines.append(f"  failed  {what}: {r['error']}: {r['message']}")
+            ip = p.get("metrics", {}).get("interpenetration_ratio")
+            extra = f"  (interpenetration {100 * ip:.2f} %)" if isinstance(ip, (int, float)) else ""
+            lines.append(f"  {p['status']:<7s} {p['name']}{extra}")
     return "\n".join(lines)
 
 
@@ -430,8 +446,8 @@ def main(argv=None) -> int:
         return _fail(args, "InternalError", f"{type(e).__name__}: {e} (set LUIVITON_DEBUG=1 for a traceback "
                      "and please report it)", 3)
     _print_result(args, out)
-    if args.cmd == "models" and not out.get("ok", True):
-        return 1
+    if args.cmd in ("models", "batch") and not out.get("ok", True):
+        return 1   # batch: some pair failed (each one is in the summary)
     return 0
 
 

@@ -104,6 +104,8 @@ _INDEX: dict[str, SurfaceIndex] = {}
 def load_model(path: str | os.PathLike | None = None, threads: int | None = None) -> GarmentCorrModel:
     """Cached model session (one per path and thread count)."""
     p = Path(path) if path is not None else Path(model_path("garment_corr"))
+    # batch tasks run single-threaded (sdk.batch.THREAD_ENV)
+    threads = threads or int(os.environ.get("LUIVITON_ORT_THREADS", "0") or 0) or None
     key = (str(p.resolve()), threads)
     if key not in _MODELS:
         _MODELS[key] = GarmentCorrModel(p, threads)

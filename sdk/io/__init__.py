@@ -14,7 +14,8 @@ import numpy as np
 from ..errors import InvalidMeshError, OptionsError
 from ..mesh import Frame, Mesh, vertex_normals
 from .atomic import write_bytes_atomic, write_text_atomic
-from .gltf import read_gltf, split_seams, write_glb
+from .gltf import read_gltf
+from .gltf_write import split_seams, uv_to_gltf, write_glb
 from .obj import decode_obj, format_obj, parse_obj
 from .paths import check_not_input
 from .ply import read_ply
@@ -161,7 +162,7 @@ def save_mesh(mesh: Mesh, path, vertices: np.ndarray | None = None) -> str:
         write_bytes_atomic(path, text.encode(getattr(mesh.source_layout, "encoding", "utf-8")))
     elif ext == ".glb":
         src, faces, uv = split_seams(mesh)
-        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv,
+        write_glb(path, [{"name": mesh.name, "vertices": P[src], "faces": faces, "uvs": uv_to_gltf(mesh, uv),
                           "normals": mesh.frame.directions_to_file(vertex_normals(V, mesh.faces))[src],
                           "source_index": src}])
     else:
