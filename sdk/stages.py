@@ -311,12 +311,20 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
                     start_frame=SEW_FRAMES if repair.rest_triangles is not None else 0)
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
-                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins)
+                   piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins,
+                   progress=_frame_bar(progress))
     res.info["waistband_vertices"] = int(len(waist))
     if repair.rest_triangles is not None:
         res.info["seam_repair"] = {"sliver_edges": repair.n_sliver_edges, "median_edge_m": repair.median_edge,
                                    "sew_frames": SEW_FRAMES, "arms_raised": bool(raised)}
     return res
+
+
+def _frame_bar(progress):
+    """The solver's per-frame callback drawing the cloth stage's bar (None without a reporter)."""
+    if progress is None or not hasattr(progress, "bar"):
+        return None
+    return lambda k, n: progress.bar("cloth", k + 1, n)
 
 
 RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)

@@ -467,3 +467,43 @@ def test_bad_inputs_raise_typed_errors():
         simulate(v, f, v, body, ClothOptions(), pins=Pins([999]))
     with pytest.raises(OptionsError, match="unknown field"):
         ClothOptions.from_dict({"substep": 3})
+
+
+# ----------------------------------------------------------------------------- model / state / step
+def test_model_state_step_equals_simulate_and_reports_every_frame():
+    from sdk.solve.cloth import build_model, finish, init_state, step_frame
+    sv, sf = icosphere(3, 0.25)
+    v, f = grid_sheet(15, 0.6, y=0.27)
+    seq = BodySequence(np.stack([sv + [0, 0.004 * k, 0] for k in range(6)]), sf)
+    opts = ClothOptions(**FAST)
+    pins = Pins(np.array([0, 14]), compliance=1e-4, attach_to_body=True)
+    calls = []
+    ref = simulate(v, f, v, seq, opts, pins=pins, progress=lambda k, n: calls.append((k, n)))
+    assert calls == [(k, 6) for k in range(6)]
+    model = build_model(v, f, v, seq, opts, pins=pins)
+    state = init_state(model)
+    for k in range(6):
+        assert step_frame(model, state).frame == k + 1
+    res = finish(model, state)
+    np.testing.assert_array_equal(res.vertices, ref.vertices)
+    np.testing.assert_array_equal(res.stats["substeps"], ref.stats["substeps"])
+    assert res.info["cache_key"] == ref.info["cache_key"]
+
+
+def test_settled_static_frames_stop_early_with_the_same_drape():
+    # a small sheet landing on a nearly flat, large dome: at rest within a few frames
+    sv, sf = icosphere(4, 2.0, (0, -2.0, 0))
+    v, f = grid_sheet(15, 0.3, y=0.006)
+    body = BodySequence.static(sv, sf, 20)
+    full = simulate(v, f, v, body, ClothOptions(**FAST))
+    fast = simulate(v, f, v, body, ClothOptions(**FAST, settle_speed=0.01))
+    assert fast.stats["substeps"][0] == 10                    # still falling: every substep
+    assert fast.stats["substeps"][-10:].max() == 4            # settled: the minimum only
+    assert fast.info["settled_substeps_skipped"] > 0.4 * full.stats["substeps"].sum()
+    assert fast.stats["penetrations"].max() == 0
+    assert np.abs(fast.vertices - full.vertices).max() < 1e-3
+    assert abs(fast.stats["mean_abs_strain"][-1] - full.stats["mean_abs_strain"][-1]) < 1e-3
+    # a moving body never settles early
+    seq = BodySequence(np.stack([sv + [0, 0.002 * k, 0] for k in range(5)]), sf)
+    r = simulate(v, f, v, seq, ClothOptions(**FAST, settle_speed=10.0))
+    assert r.stats["substeps"][1:].min() >= 10

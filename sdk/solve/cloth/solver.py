@@ -15,6 +15,11 @@ Per frame: the collider surface is sampled into a ``cKDTree`` once; substeps tes
 candidate triangles per cloth vertex against the body blended linearly between frames.
 The substep count grows with the body's motion in the frame so no body point moves more
 than half the contact thickness per substep (thin limbs do not tunnel through cloth).
+
+Structure: :func:`build_model` makes the :class:`ClothModel` (built once from the scene),
+:func:`sdk.solve.cloth.step.init_state` the :class:`~sdk.solve.cloth.step.ClothState`,
+:func:`~sdk.solve.cloth.step.step_frame` advances it by one frame and :func:`finish` makes
+the :class:`ClothResult`; :func:`simulate` is that loop with a per-frame progress callback.
 """
 from __future__ import annotations
 
@@ -27,13 +32,11 @@ import numpy as np
 
 from ...errors import InvalidMeshError, OptionsError, SimulationError
 from ..transition import BodySequence
-from .collider import SurfaceFrame, SurfaceTopology, full_projection, project
-from .contact import BodyContact, interp_T
-from .sdf import VoxelSDF
-from .constraints import BendSet, StretchSet
+from .collider import SurfaceTopology
+from .constraints import BendSet, StretchSet, dihedral_and_gradients
 from .materials import Material, resolve_material
-from .proximity import find_pairs, project_pairs
-from .constraints import dihedral_and_gradients
+from .sdf import VoxelSDF
+from .step import STAT_NAMES, ClothState, init_state, step_frame
 from .topology import (bending_stencils, face_areas, face_pieces,
                        nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
                        vertex_from_faces)
@@ -102,6 +105,9 @@ class ClothOptions:
       for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
       normals instead.
     keep_frames: store every frame's positions (float32) in the result.
+    settle_speed: m/s; a static frame (the body does not move) stops its substeps once no
+      vertex moved faster than this over a substep (push-outs and pin pulls included), but
+      not before ``settle_min_substeps``; 0 = always run every substep.
     """
     material: object = "cotton"
     piece_materials: dict = field(default_factory=dict)
@@ -132,6 +138,8 @@ class ClothOptions:
     sample_spacing: float = 0.02
     character_sdf_voxel: float = 0.006
     keep_frames: bool = False
+    settle_speed: float = 0.0
+    settle_min_substeps: int = 4
 
     def validate(self) -> "ClothOptions":
         def num(name, lo=None, hi=None, integer=False, strict_lo=False):
@@ -168,6 +176,8 @@ class ClothOptions:
         num("sample_spacing", 0, strict_lo=True)
         num("character_sdf_voxel", 0)
         num("weightless_frames", 0, integer=True)
+        num("settle_speed", 0)
+        num("settle_min_substeps", 1, 1000, integer=True)
         if self.damping is not None:
             num("damping", 0)
         if self.method not in ("jacobi", "gauss_seidel"):
@@ -211,8 +221,6 @@ class ClothOptions:
 
 
 # ----------------------------------------------------------------------------- result
-STAT_NAMES = ("max_speed", "penetrations", "mean_abs_strain", "max_strain", "substeps",
-              "cloth_contacts", "collider_is_character", "seconds")
 
 
 @dataclass
@@ -443,24 +451,45 @@ def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_vox
     return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, voxel)
 
 
-def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
-             options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
-             piece_names=None, pins: Pins | None = None, rest_triangles=None) -> ClothResult:
-    """Fit a garment to a body sequence with XPBD.  Pure function: inputs are not modified.
+@dataclass
+class ClothModel:
+    """Everything the solver builds once from the scene (warp.sim / Newton style): the
+    validated inputs, the garment's constraint sets, masses and materials, pins, colliders.
 
-    garment_verts (N,3) m: the garment placed on the body of frame 0.
-    faces (F,3) int: any triangle mesh (non-manifold edges, several components and
-      duplicate faces are fine; index-degenerate faces are ignored by the physics).
-    rest_verts (N,3) m: the rest shape (lengths, angles, masses); often = garment_verts.
-    body_sequence: the collider per frame (see sdk.solve.transition).
-    face_piece (F,) ints: garment pieces (default: connected components); piece_names
-      lets ``options.piece_materials`` use names.  face_layer (F,) ints: 0 = innermost.
-    pins: optional :class:`Pins`.
-    rest_triangles (F,3,3) m: optional per-face rest triangles (e.g. sewing-pattern panels
-      laid out in 3D); then rest lengths, areas and masses come from them, every hinge rests
-      flat, and rest_verts only centres the resize.
-    Returns a :class:`ClothResult`; output vertex count/order equal the input's.
+    x0 (N,3) m start positions; faces (F,3) the input faces; rest (N,3) m and rest_triangles
+    the rest inputs (for the cache key); body: the BodySequence; garment: constraint sets and
+    per-vertex parameters; w (N,) inverse masses with hard pins zeroed; free (N,) not pinned;
+    pin_idx / pin_targets (T,K,3) or None; proxy_topo / char_topo the colliders; use_cc:
+    cloth-cloth contact on; dt frame time s; g (3,) gravity m/s^2; setup_s / sdf_s seconds.
+    The constraint sets keep per-substep multipliers: one model drives one state at a time.
     """
+    opts: ClothOptions
+    x0: np.ndarray
+    faces: np.ndarray
+    rest: np.ndarray
+    rest_triangles: np.ndarray | None
+    body: BodySequence
+    garment: _Garment
+    resize: np.ndarray
+    w: np.ndarray
+    free: np.ndarray
+    hard: bool
+    pins: Pins | None
+    pin_idx: np.ndarray | None
+    pin_targets: np.ndarray | None
+    proxy_topo: SurfaceTopology
+    char_topo: SurfaceTopology | None
+    use_cc: bool
+    dt: float
+    g: np.ndarray
+    setup_s: float = 0.0
+    sdf_s: float = 0.0
+
+
+def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
+                options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
+                piece_names=None, pins: Pins | None = None, rest_triangles=None) -> ClothModel:
+    """Validate the inputs and build the :class:`ClothModel` (arguments as :func:`simulate`)."""
     t_start = time.perf_counter()
     opts = (options or ClothOptions()).validate()
     x0 = validate_vertices(garment_verts, "garment_verts")
@@ -479,8 +508,6 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                                    f"{rest_triangles.shape}")
     G = _setup_garment(x0, faces_in, rest_in, opts, face_piece, face_layer, piece_names, resize,
                        rest_triangles)
-    N = len(x0)
-
     pin_idx, pin_tg = _pin_targets(pins, x0, T)
     w = G.w.copy()
     hard = pin_idx is not None and pins.compliance == 0
@@ -488,266 +515,93 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         w[pin_idx] = 0.0
     G.stretch.prepare(w)
     G.bend.prepare(w)
-    free = w > 0
+    proxy_topo, char_topo, tm_sdf = _colliders(body_sequence, opts)
+    sc = opts.self_collision
+    use_cc = sc == "all" or (sc in ("auto", "pieces") and (G.n_pieces > 1 or G.n_layers > 1))
+    return ClothModel(opts, x0, faces_in, rest_in, rest_triangles, body_sequence, G, resize, w,
+                      w > 0, hard, pins, pin_idx, pin_tg, proxy_topo, char_topo, use_cc,
+                      1.0 / opts.fps, np.asarray(opts.gravity, dtype=np.float64),
+                      time.perf_counter() - t_start, tm_sdf)
 
-    # colliders
-    proxy_topo = SurfaceTopology(body_sequence.faces, body_sequence.vertices[0],
-                                 opts.sample_spacing, "body")
-    char_topo = None
-    tm_sdf = 0.0
-    if body_sequence.character_frames > 0:
-        char_topo = SurfaceTopology(body_sequence.character_faces,
-                                    body_sequence.character_vertices, opts.sample_spacing,
-                                    "character")
-        prebuilt = body_sequence.character_sdf
-        if prebuilt is not None and opts.character_sdf_voxel > 0 and abs(prebuilt.h - opts.character_sdf_voxel) < 1e-9:
+
+def _colliders(seq: BodySequence, opts: ClothOptions):
+    """Proxy and (optional) character collider topologies, the character's SDF attached
+    (prebuilt when the sequence carries one of the right voxel size)."""
+    proxy_topo = SurfaceTopology(seq.faces, seq.vertices[0], opts.sample_spacing, "body")
+    char_topo, tm_sdf = None, 0.0
+    if seq.character_frames > 0:
+        char_topo = SurfaceTopology(seq.character_faces, seq.character_vertices,
+                                    opts.sample_spacing, "character")
+        prebuilt = seq.character_sdf
+        if (prebuilt is not None and opts.character_sdf_voxel > 0
+                and abs(prebuilt.h - opts.character_sdf_voxel) < 1e-9):
             char_topo.sdf = prebuilt
         elif opts.character_sdf_voxel > 0:
             ts = time.perf_counter()
-            char_topo.sdf = VoxelSDF(body_sequence.character_vertices, char_topo.faces,
+            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces,
                                      opts.character_sdf_voxel)
             tm_sdf = time.perf_counter() - ts
+    return proxy_topo, char_topo, tm_sdf
 
-    sc = opts.self_collision
-    use_cc = sc == "all" or (sc in ("auto", "pieces") and (G.n_pieces > 1 or G.n_layers > 1))
 
-    dt = 1.0 / opts.fps
-    g = np.asarray(opts.gravity, dtype=np.float64)
-    x = x0.copy()
-    v = np.zeros_like(x)
-    stats = {k: np.zeros(T) for k in STAT_NAMES}
-    frames = np.zeros((T, N, 3), np.float32) if opts.keep_frames else None
-    tm = dict(setup=time.perf_counter() - t_start, character_sdf=tm_sdf, frame_queries=0.0,
-              constraints=0.0,
-              body_contact=0.0, cloth_contact=0.0, integrate=0.0)
-    n_proj = 0                                   # constraint projections performed
+def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
+             options: ClothOptions | None = None, *, face_piece=None, face_layer=None,
+             piece_names=None, pins: Pins | None = None, rest_triangles=None,
+             progress=None) -> ClothResult:
+    """Fit a garment to a body sequence with XPBD.  Pure function: inputs are not modified.
 
-    def collider(k):
-        if body_sequence.uses_character(k):
-            return char_topo, body_sequence.character_vertices, True
-        return proxy_topo, body_sequence.vertices[k], False
-
-    prev_topo, prev_B, _ = collider(0)
-    start_surf = SurfaceFrame(prev_topo, prev_B)
-    attach = None
-
-    last_tgt = None
-    contact = BodyContact(opts, G.mu_s, G.mu_k, free, _K_SUB, opts.k_near)
-    carry_pr = None                  # the previous frame's end query, reused when valid
+    garment_verts (N,3) m: the garment placed on the body of frame 0.
+    faces (F,3) int: any triangle mesh (non-manifold edges, several components and
+      duplicate faces are fine; index-degenerate faces are ignored by the physics).
+    rest_verts (N,3) m: the rest shape (lengths, angles, masses); often = garment_verts.
+    body_sequence: the collider per frame (see sdk.solve.transition).
+    face_piece (F,) ints: garment pieces (default: connected components); piece_names
+      lets ``options.piece_materials`` use names.  face_layer (F,) ints: 0 = innermost.
+    pins: optional :class:`Pins`.
+    rest_triangles (F,3,3) m: optional per-face rest triangles (e.g. sewing-pattern panels
+      laid out in 3D); then rest lengths, areas and masses come from them, every hinge rests
+      flat, and rest_verts only centres the resize.
+    progress: optional ``callable(frame_index, n_frames)``, called after every frame with the
+      0-based index of the frame just finished (so ``frame_index + 1`` frames are done).
+    Returns a :class:`ClothResult`; output vertex count/order equal the input's.
+    """
+    t_start = time.perf_counter()
+    model = build_model(garment_verts, faces, rest_verts, body_sequence, options,
+                        face_piece=face_piece, face_layer=face_layer, piece_names=piece_names,
+                        pins=pins, rest_triangles=rest_triangles)
+    state = init_state(model)
+    T = body_sequence.n_frames
     for k in range(T):
-        tf = t_frame = time.perf_counter()
-        topo, B1, is_char = collider(k)
-        if topo is not prev_topo:
-            start_surf = SurfaceFrame(topo, B1)
-            B0 = B1
-            carry_pr = None
-        else:
-            B0 = prev_B
-        moving = B0 is not B1 and not np.array_equal(B0, B1)
-        end_surf = SurfaceFrame(topo, B1) if moving else start_surf
-        B0T = np.ascontiguousarray(B0.T)
-        dBT = np.ascontiguousarray((B1 - B0).T) if moving else None
-        body_disp = float(np.sqrt(np.max(_dot(dBT, dBT)))) if moving else 0.0
+        step_frame(model, state)
+        if progress is not None:
+            progress(k, T)
+    return finish(model, state, time.perf_counter() - t_start)
 
-        # frame-start query: candidates, exact projection, activity band, follow binding
-        speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-        band = opts.collision_band + body_disp + float(speed.max(initial=0.0)) * dt
-        pr0 = carry_pr if carry_pr is not None else _query(start_surf, x, opts, max(band, _FAR))
-        contact.begin_frame(topo, start_surf, end_surf, x, pr0, band)
-        act = contact.act
-        wf = np.zeros(N)
-        if moving and opts.follow_body > 0:
-            wf = opts.follow_body * np.clip(1 - np.maximum(pr0.dist, 0) / opts.follow_radius, 0, 1)
-        # substeps: the body may move at most half the contact thickness per substep relative
-        # to the cloth near it (the part of its motion the cloth is not carried along with)
-        rel_disp = 0.0
-        if moving and len(act):
-            db = interp_T(dBT, topo.faces[pr0.face[act]], pr0.bary[act])
-            rel_disp = float(np.max(np.sqrt(np.einsum("ij,ij->i", db, db)) * (1 - wf[act])))
-        nsub = int(np.clip(np.ceil(rel_disp / max(0.5 * opts.body_thickness, 1e-6)),
-                           opts.substeps, opts.max_substeps))
-        h = dt / nsub
-        h2 = h * h
-        pins_on = pin_idx is not None and k >= pins.start_frame
-        if pins_on and k == pins.start_frame > 0 and pins.targets is None:
-            pin_tg = np.repeat(x[pin_idx][None], T, axis=0)   # "hold" = where they are now
-        if attach is None and pins_on and pins.attach_to_body:
-            attach = (pr0.face[pin_idx], pr0.bary[pin_idx], x[pin_idx] - pr0.closest[pin_idx],
-                      topo, ~np.isfinite(pr0.dist[pin_idx]))
-        fol = None
-        dBsT = dBT * (1.0 / nsub) if moving else None      # body motion per substep (3,V)
-        if moving and opts.follow_body > 0:
-            fol = np.nonzero(wf > 0)[0]
-            # the carried motion is the same every substep of the frame
-            shift = interp_T(dBsT, topo.faces[pr0.face[fol]], pr0.bary[fol] * wf[fol, None])
-        contact.begin_substeps(dBsT)
-        if use_cc:
-            pairs = find_pairs(x, G.faces, G.rest, G.face_piece, G.face_layer, G.vertex_piece,
-                               G.vertex_layer, np.where((pr0.dist < band)[:, None], pr0.normal, 0.0),
-                               opts.cloth_thickness,
-                               2 * opts.cloth_thickness + float(speed.max(initial=0.0)) * dt,
-                               sc == "all", opts.layer_weight)
-        n0 = start_surf.normals
-        dn = end_surf.normals - n0 if moving else None
-        tm["frame_queries"] += time.perf_counter() - tf
-        decay = np.exp(-G.damping * h)[:, None]
-        gstep = (g if k >= opts.weightless_frames else 0.0 * g) * h * free[:, None]
-        vmax2 = opts.max_velocity ** 2
-        max_step2 = (opts.max_velocity * h) ** 2
-        n_cc = 0
-        for s in range(1, nsub + 1):
-            t1 = s / nsub
-            ti = time.perf_counter()
-            BsT = B0T + dBT * t1 if moving else B0T
-            v += gstep
-            v *= decay
-            _clamp_speed(v, vmax2)
-            x_old = x
-            xp = x + v * h
-            if fol is not None:
-                xp[fol] += shift
-                x_old = x.copy()
-                x_old[fol] += shift          # moving frame: carried motion is not velocity
-            if pins_on:
-                tgt = _pin_target_at(pin_tg, k, t1, attach, BsT, topo, last_tgt)
-                last_tgt = tgt
-                if hard:
-                    xp[pin_idx] = tgt
-            tm["integrate"] += time.perf_counter() - ti
 
-            tc = time.perf_counter()
-            G.stretch.begin_substep()
-            G.bend.begin_substep()
-            do_bend = (s - 1) % opts.bend_every == 0
-            hb2 = h2 * min(opts.bend_every, nsub - s + 1) ** 2
-            for _ in range(opts.iterations):
-                G.stretch.project(xp, h2, opts.stretch_iterations)
-                if do_bend:
-                    G.bend.project(xp, hb2)
-                if pins_on and not hard:
-                    a = pins.compliance / h2
-                    wp = w[pin_idx]
-                    xp[pin_idx] += (tgt - xp[pin_idx]) * (wp / (wp + a + _EPS))[:, None]
-            n_proj += opts.iterations * (opts.stretch_iterations * len(G.stretch.edges)
-                                         + do_bend * len(G.bend.stencils))
-            # substep-limited motion: no vertex moves more than max_velocity * h (this also
-            # bounds constraint snaps, so nothing can jump through a limb)
-            dx = xp - x_old
-            d2 = np.einsum("ij,ij->i", dx, dx)
-            far_move = d2 > max_step2
-            if np.any(far_move):
-                xp[far_move] = x_old[far_move] + dx[far_move] * (
-                    np.sqrt(max_step2 / d2[far_move]))[:, None]
-            tm["constraints"] += time.perf_counter() - tc
-
-            tb = time.perf_counter()
-            ns = n0 + dn * t1 if moving else n0
-            x_old, hits = contact.apply(xp, x, x_old, BsT, dBsT, ns, t1, moving)
-            tm["body_contact"] += time.perf_counter() - tb
-
-            if use_cc:
-                tcc = time.perf_counter()
-                n_cc = max(n_cc, project_pairs(xp, G.faces, w, pairs, opts.cloth_thickness,
-                                               opts.max_pushout))
-                tm["cloth_contact"] += time.perf_counter() - tcc
-
-            ti = time.perf_counter()
-            v = (xp - x_old) * (1.0 / h)
-            if hits is not None:
-                # inelastic contact: no velocity into the body survives the substep (the
-                # velocity-free push-out would otherwise leave it in place forever)
-                ia, nrm, dBc = hits
-                vr = v[ia] - dBc * (1.0 / h)
-                vn = np.einsum("ij,ij->i", vr, nrm)
-                v[ia] -= nrm * np.minimum(vn, 0.0)[:, None]
-            # clamp again: collision push-outs and constraint snaps must not become speed
-            _clamp_speed(v, vmax2)
-            x = xp
-            tm["integrate"] += time.perf_counter() - ti
-
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f"cloth solver diverged at frame {k} (non-finite positions)")
-        tf = time.perf_counter()
-        # end-of-frame check against the end body (also the next frame's start surface)
-        pre = _query(end_surf, x, opts, _FAR)
-        carry_pr = pre
-        tm["frame_queries"] += time.perf_counter() - tf
-        strain = G.stretch.strain(x)
-        stats["max_speed"][k] = float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v), initial=0.0)))
-        stats["penetrations"][k] = int(np.sum(pre.dist < 0))
-        stats["mean_abs_strain"][k] = float(np.mean(np.abs(strain))) if len(strain) else 0.0
-        stats["max_strain"][k] = float(np.max(strain, initial=0.0))
-        stats["substeps"][k] = nsub
-        stats["cloth_contacts"][k] = n_cc
-        stats["collider_is_character"][k] = float(is_char)
-        stats["seconds"][k] = time.perf_counter() - t_frame
-        if frames is not None:
-            frames[k] = x
-        prev_topo, prev_B, start_surf = topo, B1, end_surf
-
-    total = time.perf_counter() - t_start
-    tm["total"] = total
-    info = dict(n_vertices=N, n_faces=int(len(faces_in)), n_edges=int(len(G.stretch.edges)),
-                n_hinges=int(len(G.bend.stencils)), n_pieces=G.n_pieces, n_layers=G.n_layers,
-                piece_mass_kg=G.piece_mass.tolist(),
-                n_frames=T, cloth_contact=bool(use_cc), resize=resize.tolist(),
-                projections=int(n_proj), candidate_refreshes=int(contact.n_refresh),
-                contact_tests=int(contact.n_tests),
+def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -> ClothResult:
+    """The :class:`ClothResult` of a state after its last frame (info: counts, hashes, the
+    cache key)."""
+    G, opts, contact = model.garment, model.opts, state.contact
+    tm = dict(state.timings)
+    tm["total"] = total_s if total_s is not None else sum(tm.values())
+    opt_hash = hashlib.sha256(json.dumps(opts.to_dict(), sort_keys=True,
+                                         default=str).encode()).hexdigest()[:16]
+    info = dict(n_vertices=len(model.x0), n_faces=int(len(model.faces)),
+                n_edges=int(len(G.stretch.edges)), n_hinges=int(len(G.bend.stencils)),
+                n_pieces=G.n_pieces, n_layers=G.n_layers, piece_mass_kg=G.piece_mass.tolist(),
+                n_frames=model.body.n_frames, cloth_contact=bool(model.use_cc),
+                resize=model.resize.tolist(), projections=int(state.projections),
+                candidate_refreshes=int(contact.n_refresh), contact_tests=int(contact.n_tests),
                 full_contact_tests=int(contact.n_full_total),
-                projections_per_s=float(n_proj / max(tm["constraints"], 1e-9)),
-                body_duplicate_faces_removed=int(proxy_topo.n_duplicates_removed),
-                character_duplicate_faces_removed=(int(char_topo.n_duplicates_removed)
-                                                   if char_topo is not None else 0),
+                settled_substeps_skipped=int(state.settled_substeps_skipped),
+                projections_per_s=float(state.projections / max(tm["constraints"], 1e-9)),
+                body_duplicate_faces_removed=int(model.proxy_topo.n_duplicates_removed),
+                character_duplicate_faces_removed=(int(model.char_topo.n_duplicates_removed)
+                                                   if model.char_topo is not None else 0),
                 options=opts.to_dict(),
-                inputs=dict(garment=_digest(x0, faces_in), rest=_digest(rest_in, rest_triangles),
-                            body=body_sequence.digest(),
-                            options=hashlib.sha256(json.dumps(opts.to_dict(), sort_keys=True,
-                                                              default=str).encode()).hexdigest()[:16]))
+                inputs=dict(garment=_digest(model.x0, model.faces),
+                            rest=_digest(model.rest, model.rest_triangles),
+                            body=model.body.digest(), options=opt_hash))
     info["cache_key"] = _digest(np.frombuffer(json.dumps(info["inputs"], sort_keys=True).encode(),
                                               np.uint8))
-    return ClothResult(x, faces_in.copy(), stats, tm, info, frames)
-
-
-_FAR = 0.1        # m: KD search bound; points without a sample this close get their single
-                  # nearest face from an unbounded search (slower, but such points are few)
-_K_SUB = 6        # candidate faces per vertex kept for the per-substep tests (fewer lets
-                  # points slide under an uncovered face next to a mesh vertex)
-
-
-def _query(surf: SurfaceFrame, x, opts, max_distance):
-    """Closest body points of all cloth vertices (far ones get dist = inf), plus the
-    per-substep candidate subset ``cand_sub`` (N,_K_SUB)."""
-    cand, dnear = surf.candidates(x, opts.k_candidates, 2 * opts.k_candidates, max_distance)
-    near = np.nonzero(np.isfinite(dnear))[0]
-    pr = project(x[near], cand[near], surf.topo, surf.vertices, surf.normals, surf.vertices_T)
-    full = full_projection(len(x), near, pr)
-    sub = np.zeros((len(x), min(_K_SUB, cand.shape[1])), np.int64)
-    sub[near] = pr.nearest_candidates(cand[near], _K_SUB)
-    sub_d2 = np.full(sub.shape, np.inf)
-    sub_d2[near] = pr.nearest_d2(cand[near], _K_SUB)
-    full.cand_sub = sub
-    full.cand_sub_d2 = sub_d2
-    return full
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _clamp_speed(v, vmax2):
-    sp2 = np.einsum("ij,ij->i", v, v)
-    fast = sp2 > vmax2
-    if np.any(fast):
-        v[fast] *= np.sqrt(vmax2 / sp2[fast])[:, None]
-
-
-def _pin_target_at(pin_tg, k, t, attach, BsT, topo, last):
-    a = pin_tg[max(k - 1, 0)]
-    fixed = a + (pin_tg[k] - a) * t
-    if attach is not None:
-        face, bary, off, atopo, far = attach
-        if atopo is not topo:            # collider switched to the character mesh: hold
-            return last
-        ride = interp_T(BsT, atopo.faces[face], bary) + off
-        return np.where(far[:, None], fixed, ride)    # pins far from the body stay put
-    return fixed
+    return ClothResult(state.x, model.faces.copy(), state.stats, tm, info, state.frames)
