@@ -19,12 +19,22 @@ Sections (all in one run, one core):
   robot     the real-character collider: a sheet dropped onto a Fourier robot mesh
             (non-manifold, 176 components, 1.5k duplicate faces).
   garmentcode  a GarmentCode box mesh (flat pre-simulation panels) on the proxy body.
+  c_reference  the stretch kernel beside a C reference of the same XPBD Jacobi sweep
+            (bench/ref/jacobi_stretch.c, compiled with the system ``cc``; skipped, and said
+            so, when there is none).
+  scenes    the cloth stage of real pipeline runs (inputs captured by bench/cloth_capture.py:
+            the demo drape and resize, third-party box meshes on robots), each run by the
+            previous version of the solver (``--old-rev``, extracted with ``git archive`` and
+            run in a subprocess) and by this one, interleaved, plus plain PBD; quality of both
+            measured by the same code.  Exits non-zero when the new solver is more than 10 %
+            worse than the old one on mean / p95 strain, interpenetration or clipping faces.
 
 Times: wall (perf_counter) and CPU (process_time) seconds; on a shared machine CPU is the
 number to compare.
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/cloth.py [--quick]
-Writes bench/results/cloth.json.
+        [--sections garment,solvers,...] [--old-rev REV] [--scenes DIR]
+Writes bench/results/cloth.json (bench/results/cloth_<sections>.json for a subset).
 """
 from __future__ import annotations
 
@@ -32,7 +42,10 @@ import argparse
 import json
 import os
 import platform
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -338,43 +351,240 @@ def bench_garmentcode(quick):
     return res
 
 
+# ----------------------------------------------------------------------------- C reference
+def bench_c_reference(quick):
+    """Our NumPy stretch kernels beside the C reference of the same XPBD Jacobi sweep, one run."""
+    cc = shutil.which("cc")
+    if cc is None:
+        return {"skipped": "no system C compiler (cc) found: C reference not measured"}
+    v, f = grid_sheet(100, 1.0)
+    N = len(v)
+    e, _ = unique_edges(f)
+    L = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    x = v + np.random.default_rng(0).normal(scale=1e-3, size=v.shape)
+    at, ac, h2, passes = np.full(len(e), 1e-8), np.full(len(e), 1e-6), 1e-5, 50 if quick else 200
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "jacobi_stretch")
+        subprocess.run([cc, "-O3", "-march=native", "-o", exe, str(ROOT / "bench" / "ref" / "jacobi_stretch.c"),
+                        "-lm"], check=True, capture_output=True)
+        payload = (np.array([N, len(e), passes], np.int32).tobytes() + np.array([h2, 1.5]).tobytes()
+                   + x.tobytes() + np.ones(N).tobytes() + e.astype(np.int32).tobytes()
+                   + L.tobytes() + at.tobytes() + ac.tobytes())
+        out = subprocess.run([exe], input=payload, capture_output=True, check=True).stdout.split()
+    c_s, c_sum = float(out[0]), float(out[1])
+    S = StretchSet(e, L, at, ac, N, "jacobi", 1.5)
+    S.prepare(np.ones(N))
+    xx = x.copy()
+    with Clock() as c:
+        S.project(xx, h2, passes)
+    res = dict(constraints=int(len(e)), passes=passes,
+               c_projections_per_s=len(e) * passes / c_s,
+               numpy_jacobi_projections_per_s=len(e) * passes / c.cpu,
+               same_result=bool(abs(float(xx.sum()) - c_sum) < 1e-6 * max(1.0, abs(c_sum))))
+    G = StretchSet(e, L, at, ac, N, "gauss_seidel")
+    G.prepare(np.ones(N))
+    xg = x.copy()
+    with Clock() as c:
+        for _ in range(passes // 4):
+            G.begin_substep()
+            G.project(xg, h2, 4)
+    res["numpy_gauss_seidel_projections_per_s"] = len(e) * 4 * (passes // 4) / c.cpu
+    res["numpy_jacobi_share_of_c"] = res["numpy_jacobi_projections_per_s"] / res["c_projections_per_s"]
+    return res
+
+
+# ----------------------------------------------------------------------------- captured scenes
+SCENE_PAIRS = ("demo", "shorts_gr3", "shirt_gr2")
+REGRESSION = 0.10          # fail when new is this much worse than old (relative) ...
+FLOOR = dict(mean_abs_strain=2e-4, p95_abs_strain=1e-3, interpenetration=5e-4, clipping_faces=2)
+                           # ... and worse by more than this (absolute: noise-level differences)
+
+
+def old_tree(rev: str) -> Path:
+    """The sdk/ of commit ``rev`` extracted (git archive) into a temporary folder, once."""
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], check=True,
+                         capture_output=True, text=True).stdout.strip()
+    dest = Path(tempfile.gettempdir()) / f"luiviton-bench-old-{sha}"
+    if not (dest / "sdk" / "__init__.py").exists():
+        dest.mkdir(parents=True, exist_ok=True)
+        arch = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "sdk"], check=True,
+                              capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    return dest
+
+
+def run_scene(tree: Path, scene: Path, overrides: dict | None = None) -> dict:
+    """One solver run on a captured scene in a subprocess importing sdk from ``tree``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "r.npz")
+        env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        subprocess.run([sys.executable, str(ROOT / "bench" / "cloth_scene_run.py"), str(scene), out,
+                        json.dumps(overrides or {})], env=env, check=True, cwd=tmp)
+        z = np.load(out)
+        return dict(vertices=z["vertices"], cpu_s=float(z["cpu_s"]), wall_s=float(z["wall_s"]),
+                    substeps=int(z["substeps"].sum()), timings=json.loads(str(z["timings"])),
+                    projections_per_s=float(z["projections_per_s"]))
+
+
+def scene_quality(scene: Path, x: np.ndarray) -> dict:
+    """Strain against the solver's rest lengths (scaled, pattern rest for box meshes), share of
+    vertices inside the final collider (the character mesh when there is one), and clipping
+    faces when sdk.metrics provides them; the same code judges every version's output."""
+    import pickle
+    from sdk.solve.cloth import build_model
+    with open(scene, "rb") as fh:
+        args, kw = pickle.load(fh)
+    m = build_model(*args, **kw)
+    s = np.abs(m.garment.stretch.strain(x))
+    seq = m.body
+    bv, bf = ((seq.character_vertices, seq.character_faces) if seq.character_frames
+              else (seq.vertices[-1], seq.faces))
+    q = dict(mean_abs_strain=float(s.mean()), p95_abs_strain=float(np.percentile(s, 95)),
+             interpenetration=metrics.interpenetration_ratio(x, bv, bf))
+    if hasattr(metrics, "clipping_faces"):
+        q["clipping_faces"] = float(metrics.clipping_faces(x, m.faces, bv, bf))
+    return q
+
+
+def scene_pbd(scene: Path) -> dict:
+    """The simplest alternative on the same inputs: plain PBD on the proxy sequence."""
+    import pickle
+    with open(scene, "rb") as fh:
+        args, kw = pickle.load(fh)
+    x0, faces, rest, seq = args[:4]
+    with Clock() as c:
+        x = baseline_pbd(np.asarray(x0, float), np.asarray(faces), np.asarray(rest, float), seq)
+    return dict(vertices=x, cpu_s=c.cpu, wall_s=c.wall, substeps=seq.n_frames)
+
+
+def ensure_scenes(folder: Path, quick: bool) -> list[Path]:
+    pairs = SCENE_PAIRS[:1] if quick else SCENE_PAIRS
+    want = [folder / f"{p}{suffix}.pkl" for p in pairs for suffix in ("", "_resize")]
+    missing = sorted({p.name.replace("_resize", "").replace(".pkl", "") for p in want if not p.exists()})
+    if missing:
+        subprocess.run([sys.executable, str(ROOT / "bench" / "cloth_capture.py"), str(folder),
+                        "--pairs", ",".join(missing)], check=True,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    lost = [str(p) for p in want if not p.exists()]
+    if lost:
+        raise SystemExit(f"scene capture produced no {lost}")
+    return want
+
+
+def bench_scenes(folder: Path, old_rev: str, quick: bool) -> dict:
+    old = old_tree(old_rev)
+    rows, failures = {}, []
+    for scene in ensure_scenes(folder, quick):
+        runs = {"old": run_scene(old, scene), "new": run_scene(ROOT, scene)}
+        if not quick:                          # again, interleaved: the best of two per version
+            for k, tree in (("old", old), ("new", ROOT)):
+                again = run_scene(tree, scene)
+                runs[k]["cpu_s"] = min(runs[k]["cpu_s"], again["cpu_s"])
+        runs["plain_pbd"] = scene_pbd(scene)
+        row = {}
+        for k, r in runs.items():
+            row[k] = dict(cpu_s=r["cpu_s"], wall_s=r["wall_s"], substeps=r["substeps"],
+                          **scene_quality(scene, r.pop("vertices")),
+                          **({"timings": r["timings"], "projections_per_s": r["projections_per_s"]}
+                             if "timings" in r else {}))
+        row["speedup_cpu"] = row["old"]["cpu_s"] / row["new"]["cpu_s"]
+        for mname, floor in FLOOR.items():
+            if mname in row["new"]:
+                a, b = row["old"][mname], row["new"][mname]
+                if b > a * (1 + REGRESSION) and b - a > floor:
+                    failures.append(f"{scene.stem}: {mname} {a:.4g} -> {b:.4g}")
+        rows[scene.stem] = row
+    return dict(old_rev=old_rev, old_tree=str(old), rows=rows, regressions=failures)
+
+
+def print_scenes(res: dict) -> None:
+    print(f"\ncaptured pipeline scenes: old = {res['old_rev']} vs new (this tree), same run, one core, CPU s")
+    print(f"{'scene':20s} {'solver':10s} {'cpu s':>7s} {'substeps':>9s} {'|strain|':>9s} {'p95':>7s} "
+          f"{'interpen':>9s} {'clip':>6s}")
+    for name, row in res["rows"].items():
+        for k in ("old", "new", "plain_pbd"):
+            r = row[k]
+            print(f"{name:20s} {k:10s} {r['cpu_s']:7.2f} {r['substeps']:9d} {r['mean_abs_strain']:9.4f} "
+                  f"{r['p95_abs_strain']:7.3f} {r['interpenetration']:9.4f} "
+                  f"{r.get('clipping_faces', float('nan')):6.0f}")
+        print(f"{name:20s} speed-up old/new {row['speedup_cpu']:.2f}x")
+    for f in res["regressions"]:
+        print("REGRESSION:", f)
+
+
+SECTIONS = ("garment", "solvers", "scaling", "kernels", "c_reference", "robot", "garmentcode", "scenes")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="smaller scaling/solver sections")
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "cloth.json"))
+    ap.add_argument("--quick", action="store_true", help="smaller scaling/solver/scene sections")
+    ap.add_argument("--sections", default=",".join(SECTIONS), help="comma-separated subset of " + ",".join(SECTIONS))
+    ap.add_argument("--old-rev", default="ac0a636", help="previous version of the solver for the scenes section")
+    ap.add_argument("--scenes", default=os.path.join(tempfile.gettempdir(), "luiviton-cloth-scenes"),
+                    help="captured scene folder (captured when missing)")
+    ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    want = a.sections.split(",")
+    bad = set(want) - set(SECTIONS)
+    if bad:
+        raise SystemExit(f"unknown sections {sorted(bad)}; known: {SECTIONS}")
+    if a.out is None:
+        tag = "" if set(want) == set(SECTIONS) else "_" + "_".join(want)
+        a.out = str(ROOT / "bench" / "results" / f"cloth{'_quick' if a.quick else ''}{tag}.json")
     res = dict(machine=dict(python=platform.python_version(), numpy=np.__version__,
                             cpu_count=os.cpu_count(), load_avg=os.getloadavg()))
     t0 = time.perf_counter()
-    res["garment"], ctx = bench_garment(a.quick)
-    res["solvers"] = bench_solvers(ctx, a.quick)
-    res["scaling"] = bench_scaling(a.quick)
-    res["kernels"] = bench_kernels()
-    res["robot"] = bench_robot(a.quick)
-    res["garmentcode"] = bench_garmentcode(a.quick)
+    ctx = None
+    if "garment" in want or "solvers" in want:
+        res["garment"], ctx = bench_garment(a.quick)
+    if "solvers" in want:
+        res["solvers"] = bench_solvers(ctx, a.quick)
+    if "scaling" in want:
+        res["scaling"] = bench_scaling(a.quick)
+    if "kernels" in want:
+        res["kernels"] = bench_kernels()
+    if "c_reference" in want:
+        res["c_reference"] = bench_c_reference(a.quick)
+    if "robot" in want:
+        res["robot"] = bench_robot(a.quick)
+    if "garmentcode" in want:
+        res["garmentcode"] = bench_garmentcode(a.quick)
+    if "scenes" in want:
+        res["scenes"] = bench_scenes(Path(a.scenes), a.old_rev, a.quick)
     res["total_wall_s"] = time.perf_counter() - t0
     res["machine"]["load_avg_end"] = os.getloadavg()
 
-    g = res["garment"]
-    print(f"\n10k garment, {g['n_vertices']} vertices, {g['n_frames']} frames "
-          f"(initial interpenetration {g['initial_interpenetration']:.4f})")
-    print(f"{'method':44s} {'wall s':>7s} {'cpu s':>7s} {'interpen':>9s} {'|strain|':>9s} {'p95':>7s}")
-    for k, r in {**g["rows"], **res["solvers"]}.items():
-        print(f"{k:44s} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['interpenetration']:9.4f} "
-              f"{r['mean_abs_strain']:9.4f} {r['p95_abs_strain']:7.3f}")
-    print(f"projections/s inside the solver: {g['rows']['ours_gauss_seidel']['projections_per_s']:.3g}")
-    print("\nscaling (sheet on sphere, 10 frames, default options)")
-    print(f"{'vertices':>9s} {'cpu s':>7s} {'cpu/frame s':>12s} {'ms/substep':>11s}")
-    for n, r in res["scaling"].items():
-        print(f"{n:>9s} {r['cpu_s']:7.1f} {r['cpu_per_frame_s']:12.3f} {r['cpu_per_substep_ms']:11.1f}")
-    print("\nkernels (10k-vertex grid)")
-    for k, r in res["kernels"].items():
-        print(f"  {k:32s} " + ", ".join(f"{a}={b:.3g}" for a, b in r.items()))
-    print("\nrobot collider:", json.dumps(res["robot"], indent=None))
-    print("\ngarmentcode box mesh:", json.dumps(res["garmentcode"], indent=None))
+    if "garment" in res:
+        g = res["garment"]
+        print(f"\n10k garment, {g['n_vertices']} vertices, {g['n_frames']} frames "
+              f"(initial interpenetration {g['initial_interpenetration']:.4f})")
+        print(f"{'method':44s} {'wall s':>7s} {'cpu s':>7s} {'interpen':>9s} {'|strain|':>9s} {'p95':>7s}")
+        for k, r in {**g["rows"], **res.get("solvers", {})}.items():
+            print(f"{k:44s} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['interpenetration']:9.4f} "
+                  f"{r['mean_abs_strain']:9.4f} {r['p95_abs_strain']:7.3f}")
+        print(f"projections/s inside the solver: {g['rows']['ours_gauss_seidel']['projections_per_s']:.3g}")
+    if "scaling" in res:
+        print("\nscaling (sheet on sphere, 10 frames, default options)")
+        print(f"{'vertices':>9s} {'cpu s':>7s} {'cpu/frame s':>12s} {'ms/substep':>11s}")
+        for n, r in res["scaling"].items():
+            print(f"{n:>9s} {r['cpu_s']:7.1f} {r['cpu_per_frame_s']:12.3f} {r['cpu_per_substep_ms']:11.1f}")
+    if "kernels" in res:
+        print("\nkernels (10k-vertex grid)")
+        for k, r in res["kernels"].items():
+            print(f"  {k:32s} " + ", ".join(f"{a}={b:.3g}" for a, b in r.items()))
+    if "c_reference" in res:
+        print("\nstretch kernel beside the C reference (same XPBD Jacobi sweep, 10k grid):",
+              json.dumps(res["c_reference"], default=float))
+    for k in ("robot", "garmentcode"):
+        if k in res:
+            print(f"\n{k}:", json.dumps(res[k], indent=None))
+    if "scenes" in res:
+        print_scenes(res["scenes"])
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=2, default=float))
     print(f"\nwrote {a.out}")
+    if res.get("scenes", {}).get("regressions"):
+        sys.exit(1)
 
 
 if __name__ == "__main__":

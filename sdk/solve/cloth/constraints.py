@@ -61,10 +61,13 @@ class StretchSet:
         self._D = sp.csr_matrix((np.tile([1.0, -1.0], E), (r, self.edges.reshape(-1))),
                                 shape=(E, n_vertices))
         self.lam = np.zeros(E)
+        self._fresh = False              # multipliers known to be zero (set per substep)
         self._h2 = None
         N = n_vertices
-        self._ii = [np.concatenate([self._i[sl] + c * N for c in range(3)]) for sl in self._slices]
-        self._jj = [np.concatenate([self._j[sl] + c * N for c in range(3)]) for sl in self._slices]
+        # per colour, one gather index into the flat component-major positions (3N,): the
+        # colour's i ends then its j ends, each as x, y, z blocks -> a (2,3,m) view
+        self._kk = [np.concatenate([e[sl] + c * N for e in (self._i, self._j) for c in range(3)])
+                    for sl in self._slices]
 
     def __len__(self):
         return len(self.edges)
@@ -73,6 +76,8 @@ class StretchSet:
         """Bind inverse masses (after pins are known)."""
         self._wi, self._wj = w[self._i], w[self._j]
         self._wsum = self._wi + self._wj
+        # signed inverse masses per colour (2,1,m): +w_i moves the i end, -w_j the j end
+        self._ws = [np.stack([self._wi[sl], -self._wj[sl]])[:, None, :] for sl in self._slices]
         if self.method == "jacobi":
             cnt = np.maximum(incidence_count(self.edges, self.n_vertices), 1.0)
             scale = w * self.relaxation / cnt
@@ -80,6 +85,7 @@ class StretchSet:
 
     def begin_substep(self):
         self.lam[:] = 0.0
+        self._fresh = True
 
     def project(self, x: np.ndarray, h2: float, sweeps: int = 1) -> None:
         """``sweeps`` passes over all edges, in place on x (N,3)."""
@@ -96,26 +102,33 @@ class StretchSet:
                 dlam = self._dlam(ln, slice(None))
                 x += self._S @ (d * (dlam / np.maximum(ln, _EPS))[:, None])
             return
-        # Gauss-Seidel on a flat component-major copy (3N,): one colour at a time, 1-D
-        # gathers and scatters (vertices are unique within a colour, so the gathered values
-        # are still current when written back)
+        # Gauss-Seidel on a flat component-major copy (3N,): one colour at a time, one 1-D
+        # gather and one scatter of both ends (vertices are unique within a colour, so the
+        # gathered values are still current when written back)
         xf = np.ascontiguousarray(x.T).reshape(-1)
+        first, self._fresh = self._fresh, False
         for _ in range(sweeps):
-            for sl, ii, jj in zip(self._slices, self._ii, self._jj):
-                m = sl.stop - sl.start
-                xi, xj = xf[ii], xf[jj]
-                d = (xi - xj).reshape(3, m)
-                ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-                c = d * (self._dlam(ln, sl) / np.maximum(ln, _EPS))
-                xf[ii] = xi + (c * self._wi[sl]).reshape(-1)
-                xf[jj] = xj - (c * self._wj[sl]).reshape(-1)
+            for sl, kk, ws in zip(self._slices, self._kk, self._ws):
+                g = np.take(xf, kk).reshape(2, 3, -1)
+                d = g[0] - g[1]
+                ln = np.sqrt(np.einsum("ij,ij->j", d, d))
+                dl = self._dlam(ln, sl, first)
+                ln = np.maximum(ln, _EPS, out=ln)
+                np.divide(dl, ln, out=dl)
+                d *= dl
+                g += d * ws
+                xf[kk] = g.reshape(-1)
+            first = False
         x[:] = xf.reshape(3, -1).T
 
-    def _dlam(self, ln, sel):
+    def _dlam(self, ln, sel, first=False):
+        """XPBD multiplier increments; ``first``: the multipliers are still zero (the first
+        sweep of a substep), which skips their term."""
         C = ln - self.rest[sel]
         alpha = np.where(C > 0, self._at[sel], self._ac[sel])
         lam = self.lam[sel]
-        dlam = (-C - alpha * lam) / (self._wsum[sel] + alpha + _EPS)
+        num = -C if first else -C - alpha * lam
+        dlam = num / (self._wsum[sel] + alpha + _EPS)
         lam += dlam
         return dlam
 

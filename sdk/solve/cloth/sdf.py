@@ -52,12 +52,11 @@ class VoxelSDF:
         out = np.any((i0 < 0) | (i0 >= self.shape - 1), axis=1)
         i0 = np.clip(i0, 0, self.shape - 2)
         t = np.clip(g - i0, 0.0, 1.0)
-        ph = self.phi
-        c = np.empty((len(g), 2, 2, 2))
-        for a in (0, 1):
-            for b in (0, 1):
-                for d in (0, 1):
-                    c[:, a, b, d] = ph[i0[:, 0] + a, i0[:, 1] + b, i0[:, 2] + d]
+        # the 8 corners in one gather from the flat grid (corner order a, b, d as c[:, a, b, d])
+        sy, sz = int(self.shape[1]), int(self.shape[2])
+        base = (i0[:, 0] * sy + i0[:, 1]) * sz + i0[:, 2]
+        offs = np.array([(a * sy + b) * sz + d for a in (0, 1) for b in (0, 1) for d in (0, 1)])
+        c = np.take(self.phi.reshape(-1), base[:, None] + offs).astype(np.float64).reshape(-1, 2, 2, 2)
         tx, ty, tz = t[:, 0, None, None], t[:, 1, None], t[:, 2]
         cx = c[:, 0] * (1 - tx) + c[:, 1] * tx                  # (M,2,2)
         cxy = cx[:, 0] * (1 - ty) + cx[:, 1] * ty               # (M,2)
