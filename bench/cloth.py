@@ -53,6 +53,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from guard import write_result  # noqa: E402  (bench/guard.py)
 
 import trimesh  # noqa: E402
 
@@ -580,8 +581,7 @@ def main():
             print(f"\n{k}:", json.dumps(res[k], indent=None))
     if "scenes" in res:
         print_scenes(res["scenes"])
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2, default=float))
+    write_result(a.out, res, "cloth", indent=2)
     print(f"\nwrote {a.out}")
     if res.get("scenes", {}).get("regressions"):
         sys.exit(1)
