@@ -406,9 +406,10 @@ def old_tree(rev: str) -> Path:
     sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], check=True,
                          capture_output=True, text=True).stdout.strip()
     dest = Path(tempfile.gettempdir()) / f"luiviton-bench-old-{sha}"
-    if not (dest / "sdk" / "__init__.py").exists():
+    if not (dest / "schemas").exists():
         dest.mkdir(parents=True, exist_ok=True)
-        arch = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "sdk"], check=True,
+        # sdk/_schemas links to the checkout's schemas/
+        arch = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "sdk", "schemas"], check=True,
                               capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
     return dest

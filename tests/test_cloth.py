@@ -507,3 +507,17 @@ def test_settled_static_frames_stop_early_with_the_same_drape():
     seq = BodySequence(np.stack([sv + [0, 0.002 * k, 0] for k in range(5)]), sf)
     r = simulate(v, f, v, seq, ClothOptions(**FAST, settle_speed=10.0))
     assert r.stats["substeps"][1:].min() >= 10
+
+
+def test_shipped_materials_match_their_schema(tmp_path):
+    # loading the shipped presets skips the schema check (import time); it holds here
+    import json
+    from sdk.solve.cloth.materials import MATERIALS_PATH, _validate
+    doc = json.loads(MATERIALS_PATH.read_text())
+    _validate(doc, "shipped materials")
+    # a user file is still checked
+    bad = dict(doc, materials={"x": dict(doc["materials"]["cotton"], density="heavy")})
+    p = tmp_path / "mats.json"
+    p.write_text(json.dumps(bad))
+    with pytest.raises(OptionsError, match="density"):
+        load_materials(p)

@@ -42,6 +42,7 @@ _PARAMS = [f.name for f in fields(Material) if f.name not in ("name", "descripti
 
 
 def _validate(doc: dict, where: str) -> None:
+    """Raise OptionsError naming the first field of a materials document off the schema."""
     import jsonschema
 
     schema = json.loads(MATERIALS_SCHEMA_PATH.read_text())
@@ -61,7 +62,10 @@ def _load_cached(path: str) -> dict:
         raise OptionsError(f"materials file not found: {p}") from None
     except json.JSONDecodeError as e:
         raise OptionsError(f"materials file {p} is not valid JSON: {e}") from None
-    _validate(doc, str(p))
+    if p.resolve() != Path(MATERIALS_PATH).resolve():
+        # user files are checked against the schema; the shipped presets are checked by a test
+        # (importing jsonschema costs every dress / resize process a few tenths of a second)
+        _validate(doc, str(p))
     return {name: Material(name=name, **vals) for name, vals in doc["materials"].items()}
 
 
