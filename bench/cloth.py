@@ -54,6 +54,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from guard import write_result  # noqa: E402  (bench/guard.py)
+from oldtree import BASE_REV, old_tree  # noqa: E402  (bench/oldtree.py)
 
 import trimesh  # noqa: E402
 
@@ -401,20 +402,6 @@ FLOOR = dict(mean_abs_strain=2e-4, p95_abs_strain=1e-3, interpenetration=5e-4, c
                            # ... and worse by more than this (absolute: noise-level differences)
 
 
-def old_tree(rev: str) -> Path:
-    """The sdk/ of commit ``rev`` extracted (git archive) into a temporary folder, once."""
-    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], check=True,
-                         capture_output=True, text=True).stdout.strip()
-    dest = Path(tempfile.gettempdir()) / f"luiviton-bench-old-{sha}"
-    if not (dest / "schemas").exists():
-        dest.mkdir(parents=True, exist_ok=True)
-        # sdk/_schemas links to the checkout's schemas/
-        arch = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "sdk", "schemas"], check=True,
-                              capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
-    return dest
-
-
 def run_scene(tree: Path, scene: Path, overrides: dict | None = None) -> dict:
     """One solver run on a captured scene in a subprocess importing sdk from ``tree``."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -521,7 +508,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller scaling/solver/scene sections")
     ap.add_argument("--sections", default=",".join(SECTIONS), help="comma-separated subset of " + ",".join(SECTIONS))
-    ap.add_argument("--old-rev", default="ac0a636", help="previous version of the solver for the scenes section")
+    ap.add_argument("--old-rev", default=BASE_REV, help="previous version of the solver for the scenes section")
     ap.add_argument("--scenes", default=os.path.join(tempfile.gettempdir(), "luiviton-cloth-scenes"),
                     help="captured scene folder (captured when missing)")
     ap.add_argument("--out", default=None)

@@ -9,7 +9,8 @@ Pairs: the bundled demo (6k-vertex t-shirt, 13k-vertex stylised character) and, 
 sizes (10k-vertex garment, 20k-vertex character), the third-party GarmentCode shorts (9,216 v,
 box mesh) on the Fourier GR3 robot (18,599 v) from shared/data/external.
 
-    OMP_NUM_THREADS=2 PYTHONPATH=. .venv/bin/python bench/e2e.py [--garment G --character C]
+    OMP_NUM_THREADS=2 PYTHONPATH=. .venv/bin/python bench/e2e.py [--garment G --character C] [--pairs demo]
+        [--old-rev REV]   (the previous version's bench on the same pairs, in a subprocess, same run)
 Writes bench/results/e2e.json.
 """
 from __future__ import annotations
@@ -88,18 +89,45 @@ def print_pair(name: str, info: dict, rows: dict) -> None:
     print(f"resize / cold time ratio: {rows['resize_1.05']['total_s'] / rows['cold']['total_s']:.3f}")
 
 
+def run_old(rev: str, garment: str, character: str) -> dict:
+    """The previous version's e2e bench on one pair, in a subprocess importing its own sdk."""
+    import subprocess
+
+    from oldtree import old_tree
+
+    tree = old_tree(rev)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "e2e.json")
+        subprocess.run([sys.executable, str(tree / "bench" / "e2e.py"), "--garment", garment, "--character", character,
+                        "--out", out], check=True, env=dict(os.environ, PYTHONPATH=str(tree)), cwd=tmp)
+        with open(out) as f:
+            return json.load(f)["custom"]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--garment", help="one pair instead of the default two")
     ap.add_argument("--character")
+    ap.add_argument("--pairs", default=",".join(PAIRS), help="subset of the default pairs")
+    ap.add_argument("--old-rev", help="also run this commit's e2e bench on every pair (previous version, same run)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "e2e.json"))
     a = ap.parse_args(argv)
-    pairs = {"custom": (a.garment, a.character)} if a.garment and a.character else PAIRS
+    pairs = ({"custom": (a.garment, a.character)} if a.garment and a.character
+             else {k: PAIRS[k] for k in a.pairs.split(",")})
     out = {}
     for name, (g, c) in pairs.items():
+        if a.old_rev:
+            prev = run_old(a.old_rev, g, c)
+            print_pair(f"{name}, previous version {a.old_rev}", prev["info"], prev["runs"])
         info, rows = run_pair(g, c)
         print_pair(name, info, rows)
         out[name] = dict(info=info, runs=rows)
+        if a.old_rev:
+            out[name]["previous"] = dict(rev=a.old_rev, **prev)
+            ratio = {k: prev["runs"][k]["stages"]["cloth"] / max(rows[k]["stages"]["cloth"], 1e-9)
+                     for k in ("cold", "resize_1.05")}
+            out[name]["cloth_stage_speedup"] = ratio
+            print(f"cloth stage previous/new: cold {ratio['cold']:.2f}x, resize {ratio['resize_1.05']:.2f}x")
     write_result(a.out, out, "e2e")
     return out
 
