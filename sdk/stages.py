@@ -11,9 +11,7 @@ from .correspond.baseline import character_nearest_proxy, garment_nearest_proxy
 from .solve.register import ProxyDFit, ProxyFit, fit_inside_garment, fit_to_character  # noqa: F401
 from .solve.cloth import ClothResult  # noqa: F401
 
-MODELS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
-GARMENT_MODEL = os.path.join(MODELS, "garment_corr.onnx")
-BODY_MODEL = os.path.join(MODELS, "body_corr.onnx")
+from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 
 def _file_id(path: str) -> str:
@@ -28,11 +26,11 @@ def _file_id(path: str) -> str:
 
 
 def garment_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(GARMENT_MODEL)
+    return "nearest" if method == "nearest" else _file_id(model_path("garment_corr"))
 
 
 def body_model_id(method: str = "auto") -> str:
-    return "nearest" if method == "nearest" else _file_id(BODY_MODEL)
+    return "nearest" if method == "nearest" else _file_id(model_path("body_corr"))
 
 
 @dataclass
@@ -110,7 +108,7 @@ class CharacterColliders:
 
 def garment_correspondence(vertices, faces, body, method: str = "auto") -> GarmentCorrespondence:
     """Network correspondences, or nearest-point projection (forced, or when the model is missing)."""
-    if method == "auto" and os.path.exists(GARMENT_MODEL):
+    if method == "auto" and os.path.exists(model_path("garment_corr")):
         from .correspond.garment_to_proxy import garment_to_proxy
 
         gc = garment_to_proxy(vertices, faces, body)
@@ -140,7 +138,7 @@ def check_upright(vertices) -> None:
 
 def body_correspondence(vertices, faces, body, method: str = "auto") -> BodyCorrespondence:
     check_upright(vertices)
-    if method == "auto" and os.path.exists(BODY_MODEL):
+    if method == "auto" and os.path.exists(model_path("body_corr")):
         from .correspond.body_to_proxy import body_to_proxy
 
         bc = body_to_proxy(vertices, faces, body)
@@ -239,6 +237,58 @@ def outfit_waistbands(outfit: dict, garments: list, corr: GarmentCorrespondence 
     return np.concatenate(out)
 
 
+def outfit_user_pins(outfit: dict, garments: list) -> tuple[np.ndarray, np.ndarray]:
+    """(attach ids, fix ids) of the garments' user pins (:mod:`sdk.pins`), outfit numbering."""
+    from .pins import pin_vertices
+
+    att, fix = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for g, o in zip(garments, outfit["offsets"][:-1]):
+        a, f = pin_vertices(g)
+        att.append(o + a)
+        fix.append(o + f)
+    return np.concatenate(att), np.concatenate(fix)
+
+
+def riding_targets(x0: np.ndarray, seq) -> np.ndarray:
+    """(T,K,3) targets of points ``x0`` (K,3) that ride on the sequence's body: the proxy surface
+    point each starts nearest to (same face and barycentrics every frame), lifted by its initial
+    distance along that face's normal *as the face turns*, so a strap on a shoulder that rotates
+    stays on the outside of it (a fixed world offset would end up inside the body)."""
+    from .geometry import SurfaceIndex
+
+    _, q, face, bary = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0)
+    tri = np.asarray(seq.vertices)[:, np.asarray(seq.faces)[face]]          # (T,K,3 corners,3)
+    on_body = np.einsum("tkcd,kc->tkd", tri, bary)
+    n = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
+    off = x0 - q
+    lift = np.einsum("kd,kd->k", off, n[0])                                  # signed distance along n
+    return on_body + lift[None, :, None] * n + (off - lift[:, None] * n[0])[None]
+
+
+def cloth_pins(outfit: dict, garments: list, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0):
+    """One solver :class:`Pins` for the waistbands and the user's pins (None when there are none).
+
+    Without user pins the waistbands are attached by the solver itself (bound where they are at
+    ``start_frame``). With user pins every pin gets per-frame targets: attached ones (waistbands,
+    ``attach``) ride on the proxy by :func:`riding_targets` (bound where they start), ``fix``
+    ones hold their start position. All share the waistband's soft-but-stiff compliance (pins
+    reach their targets within micrometres at the solver's substep), so they can start after a
+    box mesh's sewing frames.
+    """
+    from .solve.cloth import Pins
+
+    att, fix = outfit_user_pins(outfit, garments)
+    if not len(att) and not len(fix):
+        return Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame) \
+            if len(waist) else None
+    att = np.union1d(np.setdiff1d(waist, fix), att)
+    idx = np.concatenate([att, fix])
+    targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
+                              np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)
+    return Pins(idx, targets=targets, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
+
+
 def sewing_pose(body, params: dict) -> dict:
     """The fitted inside-garment pose with both upper arms raised to horizontal.
 
@@ -277,7 +327,7 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     triangles and SEW_FRAMES static frames on the fitted proxy first, so their seams close
     around the body before it starts to move.
     """
-    from .solve.cloth import ClothOptions, Pins, simulate
+    from .solve.cloth import ClothOptions, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence, make_transition
 
@@ -305,10 +355,8 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
     # bottoms are held at the waist (as a waistband or belt would): without it a loose waist
     # on a slim character slides down the legs
     waist = outfit_waistbands(outfit, garments, gcorr, body)
-    pins = None
-    if len(waist):
-        pins = Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE,
-                    start_frame=SEW_FRAMES if repair.rest_triangles is not None else 0)
+    pins = cloth_pins(outfit, garments, waist, seq, outfit["vertices"],
+                      SEW_FRAMES if repair.rest_triangles is not None else 0)
     res = simulate(outfit["vertices"], F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles, pins=pins,
@@ -336,7 +384,7 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
-    from .solve.cloth import ClothOptions, Pins, simulate
+    from .solve.cloth import ClothOptions, simulate
     from .solve.cloth.rest import repair_box_mesh_rest
     from .solve.transition import BodySequence
 
@@ -353,22 +401,62 @@ def settle_resized(prev: "ClothResult", outfit: dict, garments: list, materials:
     res = simulate(prev.vertices, F, outfit["vertices"], seq, copts,
                    face_piece=outfit["piece"][F[:, 0]], face_layer=outfit["layer"][F[:, 0]],
                    piece_names=outfit["piece_names"], rest_triangles=repair.rest_triangles,
-                   pins=Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE) if len(waist) else None)
+                   pins=cloth_pins(outfit, garments, waist, seq, prev.vertices))
     res.info["resized_from_previous_drape"] = True
     res.info["waistband_vertices"] = int(len(waist))
     return res
 
 
+TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
+
+
+def anchor_vertices(garment, corr: GarmentCorrespondence | None, body) -> np.ndarray:
+    """Vertex ids that hold the garment up: a bottom's waistband (:func:`waistband`), else the
+    rest vertices within TOP_BAND of the highest one (neckline and shoulders)."""
+    V = np.asarray(garment.vertices)
+    if corr is not None:
+        w = waistband(V, garment.faces, corr, body)
+        if len(w):
+            return w
+    return np.nonzero(V[:, 1] >= V[:, 1].max() - TOP_BAND)[0]
+
+
 def dressing_metrics(verts: list, garments: list, character, cloth,
-                     colliders: CharacterColliders | None = None) -> dict:
-    from .metrics import strain_stats
+                     colliders: CharacterColliders | None = None, gfit: ProxyFit | None = None,
+                     cfit: ProxyDFit | None = None, body=None, gcorr: GarmentCorrespondence | None = None) -> dict:
+    """Metrics of a drape against the real character: interpenetration (vertices inside), the
+    viewer-level ``clipping_faces`` / ``poke_through_*`` / ``slid`` (sdk.metrics), mean and p95
+    |edge strain| against the rest shape without box-mesh seam bridges. ``slid`` needs both fits,
+    the body and the garment correspondence (None when they are not given)."""
+    from . import metrics as M
 
     tester = (colliders or CharacterColliders(character)).inside
     out = {}
     allv = np.concatenate(verts)
+    allf = np.concatenate([g.faces + o for g, o in zip(garments, np.cumsum([0] + [len(v) for v in verts])[:-1])])
     out["interpenetration_ratio"] = float(tester(allv).mean())
-    for g, v in zip(garments, verts):
-        s = strain_stats(v, g.vertices, g.mesh.edges_unique())
+    clipped = M.clipped_faces(allv, allf, tester)
+    out["clipping_faces"] = float(clipped.mean())
+    out["clipping_faces_count"] = int(clipped.sum())
+    poke = M.poke_through(allv, allf, character.vertices, tester)
+    out["poke_through_count"] = poke["count"]
+    out["poke_through_max_mm"] = poke["max_depth_mm"]
+    fits = gfit is not None and cfit is not None and body is not None
+    if fits:
+        rest_proxy, final_proxy = gfit.vertices(body), cfit.vertices(body)
+        height = float(np.ptp(np.asarray(character.vertices)[:, 1]))
+    offs = np.cumsum([0] + [len(v) for v in verts])
+    slids = []
+    for g, v, a, b in zip(garments, verts, offs[:-1], offs[1:]):
+        edges = g.mesh.edges_unique()
+        s = M.strain_stats(v, g.vertices, edges, exclude=M.seam_bridge_edges(g.vertices, g.faces, edges))
         out[f"{g.mesh.name}.mean_abs_strain"] = s["mean_abs"]
         out[f"{g.mesh.name}.p95_abs_strain"] = s["p95_abs"]
+        if fits:
+            sub = None if gcorr is None else GarmentCorrespondence(gcorr.face_id[a:b], gcorr.bary[a:b],
+                                                                   gcorr.confidence[a:b], gcorr.method)
+            sl = M.slid(g.vertices, v, anchor_vertices(g, sub, body), rest_proxy, final_proxy, body.faces, height)
+            out[f"{g.mesh.name}.slid"] = sl
+            slids.append(sl)
+    out["slid"] = float(max(slids)) if slids else None
     return out
