@@ -369,10 +369,10 @@ def drape(outfit: dict, garments: list, materials: list, gfit: ProxyFit, cfit: P
 
 
 def _frame_bar(progress):
-    """The solver's per-frame callback drawing the cloth stage's bar (None without a reporter)."""
-    if progress is None or not hasattr(progress, "bar"):
+    """The solver's per-frame callback for the stage's progress reporter (None without one)."""
+    if progress is None or not hasattr(progress, "frame_callback"):
         return None
-    return lambda k, n: progress.bar("cloth", k + 1, n)
+    return progress.frame_callback("cloth")
 
 
 RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)

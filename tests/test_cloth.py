@@ -479,7 +479,7 @@ def test_model_state_step_equals_simulate_and_reports_every_frame():
     pins = Pins(np.array([0, 14]), compliance=1e-4, attach_to_body=True)
     calls = []
     ref = simulate(v, f, v, seq, opts, pins=pins, progress=lambda k, n: calls.append((k, n)))
-    assert calls == [(k, 6) for k in range(6)]
+    assert calls == [(k, 6) for k in range(1, 7)]
     model = build_model(v, f, v, seq, opts, pins=pins)
     state = init_state(model)
     for k in range(6):

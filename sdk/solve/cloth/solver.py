@@ -561,8 +561,8 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     rest_triangles (F,3,3) m: optional per-face rest triangles (e.g. sewing-pattern panels
       laid out in 3D); then rest lengths, areas and masses come from them, every hinge rests
       flat, and rest_verts only centres the resize.
-    progress: optional ``callable(frame_index, n_frames)``, called after every frame with the
-      0-based index of the frame just finished (so ``frame_index + 1`` frames are done).
+    progress: optional ``callable(frames_done, n_frames)``, called after every frame with the
+      number of frames finished so far (1 .. n_frames).
     Returns a :class:`ClothResult`; output vertex count/order equal the input's.
     """
     t_start = time.perf_counter()
@@ -574,7 +574,7 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     for k in range(T):
         step_frame(model, state)
         if progress is not None:
-            progress(k, T)
+            progress(k + 1, T)
     return finish(model, state, time.perf_counter() - t_start)
 
 
