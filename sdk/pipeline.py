@@ -198,7 +198,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                                      lambda: stages.CharacterSDF.build(character))))
     materials = [g.material if opts.material is None else opts.material for g in garments]
     clkey = hash_arrays(fkey, cfkey, gkey, outfit["piece"], outfit["layer"], *user_pins,
-                        {"cloth_stage": 5, "size": opts.size, "materials": materials, "frames": opts.frames,
+                        {"cloth_stage": 6, "size": opts.size, "materials": materials, "frames": opts.frames,
                          "static": opts.static_frames, "char_frames": opts.character_frames,
                          "quality": opts.quality, "piece_materials": [g.materials for g in garments]})
     if resize_from is None:

@@ -185,7 +185,8 @@ def fit_character(vertices, faces, corr: BodyCorrespondence, body) -> ProxyDFit:
     return fit
 
 
-SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
+SEW_FRAMES = 10  # static frames on the proxy inside the garment while box-mesh seams close (20 before: GarmentCode
+#                  shorts on GR3 then 1.2x slower with strain 3.3 % vs 3.2 %, interpenetration 0.77 % vs 0.75 %)
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
 QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
