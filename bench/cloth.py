@@ -398,7 +398,7 @@ def bench_c_reference(quick):
 # ----------------------------------------------------------------------------- captured scenes
 SCENE_PAIRS = ("demo", "shorts_gr3", "shirt_gr2")
 REGRESSION = 0.10          # fail when new is this much worse than old (relative) ...
-FLOOR = dict(mean_abs_strain=2e-4, p95_abs_strain=1e-3, interpenetration=5e-4, clipping_faces=2)
+FLOOR = dict(mean_abs_strain=2e-4, p95_abs_strain=1e-3, interpenetration=5e-4, clipping_faces=5e-4)
                            # ... and worse by more than this (absolute: noise-level differences)
 
 
@@ -418,7 +418,8 @@ def run_scene(tree: Path, scene: Path, overrides: dict | None = None) -> dict:
 def scene_quality(scene: Path, x: np.ndarray) -> dict:
     """Strain against the solver's rest lengths (scaled, pattern rest for box meshes), share of
     vertices inside the final collider (the character mesh when there is one), and clipping
-    faces when sdk.metrics provides them; the same code judges every version's output."""
+    faces (share of garment triangles with a sample point inside, sdk.metrics); the same code
+    judges every version's output."""
     import pickle
     from sdk.solve.cloth import build_model
     with open(scene, "rb") as fh:
@@ -428,11 +429,17 @@ def scene_quality(scene: Path, x: np.ndarray) -> dict:
     seq = m.body
     bv, bf = ((seq.character_vertices, seq.character_faces) if seq.character_frames
               else (seq.vertices[-1], seq.faces))
-    q = dict(mean_abs_strain=float(s.mean()), p95_abs_strain=float(np.percentile(s, 95)),
-             interpenetration=metrics.interpenetration_ratio(x, bv, bf))
-    if hasattr(metrics, "clipping_faces"):
-        q["clipping_faces"] = float(metrics.clipping_faces(x, m.faces, bv, bf))
-    return q
+    from sdk.geometry import InsideTester
+    key = (str(scene), len(bv))
+    if key not in _TESTERS:
+        _TESTERS[key] = InsideTester.build(bv, bf)
+    inside = _TESTERS[key]
+    return dict(mean_abs_strain=float(s.mean()), p95_abs_strain=float(np.percentile(s, 95)),
+                interpenetration=metrics.interpenetration_ratio(x, bv, bf, index=inside),
+                clipping_faces=metrics.clipping_faces(x, m.faces, inside))
+
+
+_TESTERS: dict = {}         # inside tester per scene's final collider, built once
 
 
 def scene_pbd(scene: Path) -> dict:
@@ -489,13 +496,13 @@ def bench_scenes(folder: Path, old_rev: str, quick: bool) -> dict:
 def print_scenes(res: dict) -> None:
     print(f"\ncaptured pipeline scenes: old = {res['old_rev']} vs new (this tree), same run, one core, CPU s")
     print(f"{'scene':20s} {'solver':10s} {'cpu s':>7s} {'substeps':>9s} {'|strain|':>9s} {'p95':>7s} "
-          f"{'interpen':>9s} {'clip':>6s}")
+          f"{'interpen':>9s} {'clip':>7s}")
     for name, row in res["rows"].items():
         for k in ("old", "new", "plain_pbd"):
             r = row[k]
             print(f"{name:20s} {k:10s} {r['cpu_s']:7.2f} {r['substeps']:9d} {r['mean_abs_strain']:9.4f} "
                   f"{r['p95_abs_strain']:7.3f} {r['interpenetration']:9.4f} "
-                  f"{r.get('clipping_faces', float('nan')):6.0f}")
+                  f"{r['clipping_faces']:7.4f}")
         print(f"{name:20s} speed-up old/new {row['speedup_cpu']:.2f}x")
     for f in res["regressions"]:
         print("REGRESSION:", f)
