@@ -55,6 +55,9 @@ def main(argv=None):
         return real(*args, **kw)
 
     cloth.simulate = capture
+    import sdk.stages as stages
+    if hasattr(stages, "simulate"):          # imported by name into the stages module
+        stages.simulate = capture
     table = pairs()
     for name in a.pairs.split(","):
         g, c = table[name]

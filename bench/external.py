@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 from guard import require, write_result  # noqa: E402  (bench/guard.py)
 
 from sdk.geometry import InsideTester  # noqa: E402

@@ -1,13 +1,13 @@
 """Garments of the realistic corpus (NumPy + SciPy + OpenCV, no torch), deterministic from
 their spec, cached as .npz under an ignored folder.
 
-* ``draped``: a garment of our flat-panel generator (``tools/train_torch/garment_synth.py``,
+* ``draped``: a garment of our flat-panel generator (``tools/synth/garments.py``,
   seeds 5.5e6+, never the training seeds 1e6+ or the validation seeds 9e6+) cut around a
   posed proxy body, then draped on that body under gravity by our own cloth solver (bottoms
   held at the waistband, as they are worn): the rest shape a studio's garment has after
   simulation (hanging cloth, folds, loose where it is loose).
 * ``box``: a box mesh (flat front / back panels joined by seam slivers, GarmentCode's
-  pre-simulation layout) of a synthetic garment (``sdk.solve.register.synthetic``).
+  pre-simulation layout) of a synthetic garment (``tools.synth.cases``).
 * ``garmentcode``: the four public GarmentCode samples in ``shared/data/external/garments``.
 
 Each comes with what the bench needs to judge a drape without the SDK: the body it was made on
@@ -92,7 +92,7 @@ def _selected(g, kind: str, select: str, lm: dict) -> bool:
 
 def _body_instance(body, seed: int, category: str):
     """The posed proxy garment_synth cut garment ``seed`` around (its first random draws)."""
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
     rng = np.random.default_rng(seed)
     arm = float(rng.uniform(0.0, 60.0))
@@ -102,7 +102,17 @@ def _body_instance(body, seed: int, category: str):
 
 
 HELD = BOTTOMS + ("dress",)   # held at their anchor while draping (a dress form holds a dress by its straps)
-MAX_DROP = 0.02                 # m: a drape whose anchor sank more than this fell off its body: next seed
+MAX_DROP = 0.03   # m: a drape whose upper half (front or back) sank more than this fell off its body: next seed
+
+
+def held_vertices(V: np.ndarray, F: np.ndarray, bottom: bool, z_mid: float) -> np.ndarray:
+    """What holds a garment while it drapes: a bottom's waistband; a dress's top band on its
+    front and on its back separately (a deep front neckline sits lower than the back)."""
+    if bottom:
+        return anchor_of(V, F, True)
+    front = V[:, 2] > z_mid
+    return np.nonzero(np.where(front, V[:, 1] >= V[front, 1].max() - TOP_BAND,
+                               V[:, 1] >= V[~front, 1].max() - TOP_BAND))[0]
 
 
 def _drape(body, bi, V, F, bottom: bool, held: bool):
@@ -114,14 +124,14 @@ def _drape(body, bi, V, F, bottom: bool, held: bool):
     seq = BodySequence(np.repeat(bi.vertices[None], DRAPE_FRAMES, axis=0), np.asarray(body.faces, np.int64))
     pins = None
     if held:
-        pins = Pins(anchor_of(V, F, bottom), attach_to_body=True, compliance=1e-6)
+        pins = Pins(held_vertices(V, F, bottom, float(bi.joints[0, 2])), attach_to_body=True, compliance=1e-6)
     res = simulate(V, F, V, seq, ClothOptions(material="cotton"), pins=pins)
     return res.vertices, {k: float(np.asarray(v)[-1]) for k, v in res.stats.items()
                           if k in ("mean_abs_strain", "penetrations")}
 
 
 def _draped(spec: GarmentSpec, body) -> dict:
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
     cat = _category(spec.kind)
     ov = dict(seam_mode="welded", pockets=False, tsplit=False, flip=False, flatten=0.0)
@@ -138,8 +148,10 @@ def _draped(spec: GarmentSpec, body) -> dict:
         F = np.asarray(g.faces, np.int64)
         bottom = spec.kind in BOTTOMS
         D, st = _drape(body, bi, V, F, bottom, spec.kind in HELD)
-        anc = anchor_of(V, F, bottom)
-        st["anchor_drop_m"] = float(V[anc, 1].mean() - D[anc, 1].mean())
+        # the upper half of the garment, front and back, must stay where it was cut
+        up = V[:, 1] > np.median(V[:, 1])
+        front = V[:, 2] > bi.joints[0, 2]
+        st["anchor_drop_m"] = float(max((V[m, 1] - D[m, 1]).mean() for m in (up & front, up & ~front)))
         if st["anchor_drop_m"] <= MAX_DROP:
             break
     else:
@@ -151,7 +163,7 @@ def _draped(spec: GarmentSpec, body) -> dict:
 
 
 def _box(spec: GarmentSpec, body) -> dict:
-    from sdk.solve.register.synthetic import make_box_garment
+    from tools.synth.cases import make_box_garment
 
     g = make_box_garment(body, 5_600_000 + spec.seed, spec.kind)
     out = body.forward(g.params["pose"], g.params["betas"], g.params["transl"])
@@ -173,16 +185,16 @@ def _garmentcode(spec: GarmentSpec, shared: str) -> dict:
                 info=dict(sample=spec.kind, body_floor=0.0))
 
 
-DRAPE_VERSION = 2   # bump when the drape recipe above changes
+DRAPE_VERSION = {"dress": 3}   # per generator kind (default 2); bump when its drape recipe changes
 
 
 def spec_key(spec: GarmentSpec) -> str:
     """Cache key: the spec, the drape recipe version and the garment generator's source. The
     cloth solver's own changes do not invalidate a drape (the corpus is data; regenerating all
     of it costs ~10 CPU-minutes a garment): delete the cache folder to redrape."""
-    from tools.train_torch import garment_synth as gs
+    from tools.synth import garments as gs
 
-    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION if spec.source == "draped" else 0),
+    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION.get(spec.kind, 2) if spec.source == "draped" else 0),
                                   sort_keys=True).encode())
     if spec.source == "draped":
         with open(gs.__file__, "rb") as f:

@@ -2,19 +2,18 @@
 
 Deterministic: the same bytes every run. Small on purpose (libFuzzer's speed scales with input
 size): a 4x4-vertex 0.6 m sheet, with UVs, groups and (glTF) a two-joint skin.
+
+    PYTHONPATH=. .venv/bin/python tools/fuzz/make_seeds.py
 """
 from __future__ import annotations
 
 import base64
 import json
 import os
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
-
-from sdk.io.gltf import write_glb  # noqa: E402
+from sdk.io.gltf import write_glb
 
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "seeds")
 
