@@ -163,6 +163,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     for what, corr in (("garment", gcorr), ("body", bcorr)):
         if corr.method != "network" and opts.correspondence == "auto":
             log.fallbacks.append(f"{what} correspondence: {corr.method}")
+    log.warnings.extend(res["garment_fit"].warnings())   # an implausible inside fit is never silent
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "

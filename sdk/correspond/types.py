@@ -108,6 +108,8 @@ class BodyCorrespondence:
     energy: np.ndarray
     n_views: int = 0
     filter_kept: list = field(default_factory=list)
+    facing_yaw_deg: float | None = None          # measured facing (0 = +z; see body_to_proxy.facing_yaw)
+    facing_residuals: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     model: str = ""
     options: dict = field(default_factory=dict)
