@@ -11,7 +11,8 @@ import numpy as np
 from ..body.parts import ARM_PARTS, part_ids
 from .waistband import corr_parts
 
-SEW_FRAMES = 20  # static frames on the proxy inside the garment while box-mesh seams close
+SEW_FRAMES = 10  # static frames on the proxy inside the garment while box-mesh seams close (20 before:
+#                  GarmentCode shorts on GR3 1.2x slower, strain 3.3 % vs 3.2 %, interpenetration 0.77 % vs 0.75 %)
 #: a box mesh with less than this share of its vertices on the arms is sewn with the arms raised
 RAISE_ARMS_MAX_ARM_SHARE = 0.02
 
