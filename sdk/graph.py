@@ -154,15 +154,22 @@ def _scene(inp, deps, opts) -> st.ClothScene:
                                solver=opts.solver)
 
 
+def _frames(deps, stage: str):
+    """The solver's per-frame ``progress(frame, n_frames)`` for ``stage`` (None where the
+    caller's deps carry no progress reporter, e.g. a plain dict)."""
+    report = getattr(deps, "progress", None)
+    return report.frame_callback(stage) if report is not None else None
+
+
 def _run_cloth(inp, deps, opts):
     return st.drape(_scene(inp, deps, opts), deps["garment_fit"], deps["character_fit"], inp.character, inp.body,
-                    opts, deps["garment_corr"], sdf=lambda: deps["character_sdf"])
+                    opts, deps["garment_corr"], sdf=lambda: deps["character_sdf"], progress=_frames(deps, "cloth"))
 
 
 def _run_cloth_resize(inp, deps, opts):
     _, prev = inp.resize_from
     return st.settle_resized(_scene(inp, deps, opts), prev, deps["character_fit"], inp.character, inp.body,
-                             sdf=lambda: deps["character_sdf"])
+                             sdf=lambda: deps["character_sdf"], progress=_frames(deps, "cloth_resize"))
 
 
 def _garment_corr_options():
@@ -296,6 +303,12 @@ class _Deps(Mapping):
     def __init__(self, runner: Runner, names: tuple):
         self.runner = runner
         self.names = names
+
+    @property
+    def progress(self):
+        """The run's progress reporter (:class:`sdk.progress.Progress`): stages that take long
+        report their frames through it."""
+        return self.runner.cache.progress
 
     def __getitem__(self, name):
         if name not in self.names:

@@ -147,13 +147,15 @@ class ClothScene:
         return cls(outfit=outfit, repair=repair_box_mesh_rest(outfit.vertices, outfit.faces), options=copts,
                    waist=waist)
 
-    def simulate(self, start, seq, weightless_frames: int = 0, pin_start: int = 0) -> ClothResult:
-        """Run the solver from ``start`` (N,3) m along the body sequence ``seq``."""
+    def simulate(self, start, seq, weightless_frames: int = 0, pin_start: int = 0, progress=None) -> ClothResult:
+        """Run the solver from ``start`` (N,3) m along the body sequence ``seq``;
+        ``progress(frame, n_frames)`` is called after every frame."""
         o = self.outfit
         pins = cloth_pins(o, self.waist, seq, np.asarray(start, np.float64), pin_start)
         res = simulate(start, o.faces, o.vertices, seq, replace(self.options, weightless_frames=weightless_frames),
                        face_piece=o.piece[o.faces[:, 0]], face_layer=o.layer[o.faces[:, 0]],
-                       piece_names=list(o.piece_names), rest_triangles=self.repair.rest_triangles, pins=pins)
+                       piece_names=list(o.piece_names), rest_triangles=self.repair.rest_triangles, pins=pins,
+                       progress=progress)
         res.info["waistband_vertices"] = int(len(self.waist))
         return res
 
@@ -342,7 +344,7 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
 
 
 def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, opts: ClothStageOptions,
-          gcorr: GarmentCorrespondence | None = None, sdf=None) -> ClothResult:
+          gcorr: GarmentCorrespondence | None = None, sdf=None, progress=None) -> ClothResult:
     """Transition proxy → proxy+D (+ static frames, the last ones against the real character)
     and run the cloth solver along it. Rest shape = the input garments (scaled by ``opts.size``).
 
@@ -366,7 +368,7 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     if sew:
         seq = replace(seq, vertices=np.concatenate([np.repeat(seq.vertices[:1], sew, axis=0), seq.vertices]),
                       alpha=np.concatenate([np.zeros(sew), seq.alpha]))
-    res = scene.simulate(scene.outfit.vertices, seq, weightless_frames=sew, pin_start=sew)
+    res = scene.simulate(scene.outfit.vertices, seq, weightless_frames=sew, pin_start=sew, progress=progress)
     if scene.box_mesh:
         r = scene.repair
         res.info["seam_repair"] = {"sliver_edges": r.n_sliver_edges, "median_edge_m": r.median_edge,
@@ -374,7 +376,8 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     return res
 
 
-def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, character, body, sdf=None) -> ClothResult:
+def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, character, body, sdf=None,
+                   progress=None) -> ClothResult:
     """Resize without re-running the transition: start from the previous drape (already on the
     character), give the garment its new rest size and let it settle for RESIZE_FRAMES static
     frames against the real character mesh. Same physics as :func:`drape`, a fraction of the work."""
@@ -385,7 +388,7 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
                        alpha=np.ones(RESIZE_FRAMES), character_vertices=character.vertices,
                        character_faces=character.faces, character_frames=RESIZE_FRAMES,
                        character_sdf=sdf().grid() if sdf is not None else None)
-    res = scene.simulate(prev.vertices, seq)
+    res = scene.simulate(prev.vertices, seq, progress=progress)
     res.info["resized_from_previous_drape"] = True
     return res
 

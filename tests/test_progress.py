@@ -61,3 +61,23 @@ def test_json_lines_and_reporter_choice():
     assert all(json.loads(ln)["v"] == 1 for ln in s.getvalue().splitlines())
     assert isinstance(reporter("auto", io.StringIO()), LineReporter)   # not a terminal
     assert reporter("none") is None and isinstance(reporter("json"), JSONReporter)
+
+
+def test_dress_reports_every_cloth_frame(tmp_path):
+    """The solver's per-frame callback reaches the API's progress callback (the bar's percentage
+    and ETA), from frame 1 to the last, for both the drape and the resize."""
+    import sdk
+    from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT
+
+    events = []
+    opts = sdk.DressOptions(correspondence="nearest", quality="draft", frames=3, static_frames=1,
+                            character_frames=1, cache_dir=str(tmp_path), quiet=True)
+    res = sdk.dress(DEMO_GARMENT, DEMO_CHARACTER, opts, progress=events.append)
+    frames = [e for e in events if e["event"] == "frames" and e["stage"] == "cloth"]
+    assert frames and [e["frame"] for e in frames] == list(range(1, frames[-1]["n_frames"] + 1))
+    assert frames[-1]["fraction"] == 1.0
+    for e in frames:
+        validate(e, "progress_event.schema.json", "event")
+    events.clear()
+    sdk.resize(res, 1.03, progress=events.append)
+    assert any(e["event"] == "frames" and e["stage"] == "cloth_resize" for e in events)
