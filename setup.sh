@@ -32,7 +32,9 @@ fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 # [ray]: the distributed batch engine, so the test suite runs the Ray tests too
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test,ray]"
+# compat editable mode puts the repo root on the path, so tests, benches and tools import
+# tools.synth, bench.* and tests.* as packages (no sys.path edits)
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test,ray]" --config-settings editable_mode=compat
 
 if command -v npm >/dev/null; then
   npm ci --prefix tools/gltf_validator --no-audit --no-fund --loglevel=error >/dev/null
@@ -44,7 +46,8 @@ if [ "$TRAIN" = 1 ]; then
   [ -x .venv-train/bin/python ] || "$PY" -m venv .venv-train
   # torch first and pinned: anything unpinned would pull a multi-GB CUDA build
   .venv-train/bin/python -m pip install -q --disable-pip-version-check torch==2.13.0
-  .venv-train/bin/python -m pip install -q --disable-pip-version-check -r tools/train_torch/requirements.txt -e ".[test]"
+  .venv-train/bin/python -m pip install -q --disable-pip-version-check -r tools/train_torch/requirements.txt -e ".[test]" \
+    --config-settings editable_mode=compat
 fi
 if [ "$BLENDER" = 1 ]; then
   PY311=${PYTHON311:-python3.11}

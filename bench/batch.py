@@ -22,16 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from batch_assets import scaled_copy  # noqa: E402
+from tests.batch_assets import scaled_copy  # noqa: E402
 
 from sdk.batch import run_job  # noqa: E402
 from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT  # noqa: E402

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import argparse
 import pickle
-import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 EXT = ROOT.parent / "shared" / "data" / "external"
 if not EXT.exists():

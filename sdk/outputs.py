@@ -65,6 +65,19 @@ def _is_gltf(path: str | None) -> bool:
     return bool(path) and path.lower().endswith((".glb", ".gltf"))
 
 
+def _rigid_frames(world: np.ndarray) -> np.ndarray:
+    """Joint frames (J,4,4) an engine can read as translation/rotation/scale: the fit's per-axis
+    scale s sheared the joints' local matrices, which glTF forbids (NODE_MATRIX_NON_TRS). Each
+    frame keeps its origin and gets the nearest rotation times the frames' common uniform scale;
+    the bind pose is the current pose, so skinned at bind the garment is unchanged."""
+    out = np.array(world, np.float64)
+    u, _, vt = np.linalg.svd(out[:, :3, :3])
+    r = u @ vt
+    r[np.linalg.det(r) < 0] *= -1.0
+    out[:, :3, :3] = r * np.cbrt(np.abs(np.linalg.det(out[:, :3, :3])))[:, None, None]
+    return out
+
+
 def rig_garments(result) -> Rig:
     """Skin every dressed garment and un-skin its drape into the skeleton's bind space.
 
@@ -96,7 +109,7 @@ def rig_garments(result) -> Rig:
         T[:, :3, 3] += fit.transl
         F = np.eye(4)
         F[:3, :3] = frame.R.T / frame.scale
-        world = F @ T
+        world = _rigid_frames(F @ T)
         skeleton = {"names": list(body.joint_names), "parents": np.asarray(body.parents), "world": world}
         mats = world @ np.linalg.inv(world).astype(np.float32)
     rigs = []

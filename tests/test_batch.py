@@ -8,7 +8,6 @@ import json
 import os
 import shutil
 import signal
-import sys
 import threading
 import time
 
@@ -16,8 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-sys.path.insert(0, os.path.dirname(__file__))
-from batch_assets import make_assets, obj_vertices, write_job  # noqa: E402
+from tests.batch_assets import make_assets, obj_vertices, write_job  # noqa: E402
 
 from sdk.batch import STATE_DIR, run_job  # noqa: E402
 from sdk.schemas import validate  # noqa: E402

@@ -245,16 +245,17 @@ def test_fit_inside_synthetic_shirt(body):
 
 def test_box_mesh_preset_keeps_a_plausible_body(body):
     """A synthetic box mesh (a shirt flattened onto front/back panels 0.45 m apart, seam
-    slivers between them) with exact correspondences: the default fit inflates the proxy onto
-    the panels; the box-mesh preset keeps a near-mean body inside the panels with the covered
-    joints at the generating body's heights."""
+    slivers between them) with exact correspondences: the default fit used to inflate the proxy
+    onto the panels (|beta| > 3); the population walls now keep it plausible too, and the box-mesh
+    preset keeps a near-mean body inside the panels with the covered joints at the generating
+    body's heights."""
     from sdk.solve.cloth.rest import repair_box_mesh_rest
     g = make_box_garment(body, 1, "shirt")
     assert repair_box_mesh_rest(g.vertices, g.faces).rest_triangles is not None
     gt = body.forward(g.params["pose"], g.params["betas"], g.params["transl"])
     used = np.unique(body.vertex_part24[g.source_vertex])
     plain = fit_inside_garment(body, g.vertices, g.faces, g.face_id, g.bary)
-    assert np.abs(plain.beta_c).max() > 3.0                     # the failure the preset fixes
+    assert np.abs(plain.beta_c).max() <= 3.0 and plain.stats["plausibility"]["ok"]   # the shape box holds
     fit = fit_inside_garment(body, g.vertices, g.faces, g.face_id, g.bary,
                              options=GarmentFitOptions.box_mesh())
     st = fit.stats

@@ -397,3 +397,28 @@ def test_unrigged_scene_on_an_obj_character(studio, tmp_path):
     src_idx = _acc(o, prims[0]["attributes"]["_SOURCE_INDEX"]).astype(np.int64).ravel()
     np.testing.assert_allclose(_acc(o, prims[0]["attributes"]["POSITION"]), studio.drape[src_idx], atol=1e-6)
     assert "rig" not in json.load(open(out["manifest"]))
+
+
+def test_unrigged_character_gets_a_valid_proxy_skeleton(tmp_path):
+    """A character without a skin (an OBJ): the garment is skinned to the fitted proxy's joints.
+    The fit's per-axis scale must not shear those joint nodes (glTF forbids non-TRS matrices);
+    the file validates and, skinned at bind, the garment is the drape."""
+    import sdk
+    from sdk.demo import DEMO_CHARACTER, DEMO_GARMENT
+
+    from tests.batch_assets import scaled_copy
+
+    obj = scaled_copy(DEMO_CHARACTER, str(tmp_path / "slim.obj"), 0.96, "character")   # as the batch tests
+    opts = sdk.DressOptions(correspondence="nearest", quality="draft", frames=3, static_frames=1,
+                            character_frames=1, cache_dir=str(tmp_path / "cache"), quiet=True)
+    res = sdk.dress(DEMO_GARMENT, obj, opts)
+    out = write_outputs(res, str(tmp_path / "out"), formats=("glb",), preview=False)
+    man = json.load(open(out["manifest"], encoding="utf-8"))
+    assert man["rig"]["skeleton"] == "proxy" and man["rig"]["unskin_residual_max_m"] < 1e-4
+    for node in read_source(out["glb"]).js["nodes"]:
+        if "matrix" in node:   # decomposable to TRS: orthogonal columns, no shear
+            m = np.asarray(node["matrix"], np.float64).reshape(4, 4).T[:3, :3]
+            g = m.T @ m
+            assert np.abs(g - np.diag(np.diag(g))).max() < 1e-6 * np.abs(g).max(), node["name"]
+    if not gltf_check.unavailable():
+        assert not gltf_check.problems(gltf_check.validate([out["glb"]]))
