@@ -19,6 +19,8 @@ import argparse
 import json
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -89,8 +91,6 @@ def print_pair(name: str, info: dict, rows: dict) -> None:
 
 def run_old(rev: str, garment: str, character: str) -> dict:
     """The previous version's e2e bench on one pair, in a subprocess importing its own sdk."""
-    import subprocess
-
     from oldtree import old_tree
 
     tree = old_tree(rev)
@@ -122,8 +122,8 @@ def main(argv=None):
         out[name] = dict(info=info, runs=rows)
         if a.old_rev:
             out[name]["previous"] = dict(rev=a.old_rev, **prev)
-            ratio = {k: prev["runs"][k]["stages"]["cloth"] / max(rows[k]["stages"]["cloth"], 1e-9)
-                     for k in ("cold", "resize_1.05")}
+            ratio = {k: prev["runs"][k]["stages"][st] / max(rows[k]["stages"][st], 1e-9)
+                     for k, st in (("cold", "cloth"), ("resize_1.05", "cloth_resize"))}
             out[name]["cloth_stage_speedup"] = ratio
             print(f"cloth stage previous/new: cold {ratio['cold']:.2f}x, resize {ratio['resize_1.05']:.2f}x")
     write_result(a.out, out, "e2e")

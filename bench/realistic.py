@@ -18,7 +18,7 @@ success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, 
 5 %, slid <= 0.05, facing right.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. nice .venv/bin/python bench/realistic.py [--only d_tshirt,gr3]
-        [--jobs 2] [--variants ours,nearest,start] [--full] [--generate-only]
+        [--jobs 2] [--variants ours,nearest,start] [--quick] [--generate-only]
 Generated meshes are cached under bench/realistic_corpus/cache/ (ignored by git); outputs go to
 out/realistic/<variant>/<pair>/. Results merge into bench/results/realistic.json (rows of pairs
 not run keep their last values), plus the contact sheets bench/results/realistic_sheet.png (ours) and realistic_sheet_start.png.
@@ -235,7 +235,7 @@ def write_results(path: str, new: list, full: bool):
     order = [p.name for p in PAIRS]
     rows = sorted(old.values(), key=lambda r: order.index(r["pair"]) if r["pair"] in order else 1e9)
     variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
-    doc = dict(corpus_pairs=len(PAIRS), quality="standard" if full else "draft, 20+8 frames", limits=LIMITS,
+    doc = dict(corpus_pairs=len(PAIRS), quality="product defaults (standard, 30+10 frames)" if full else "draft, 20+8 frames (--quick)", limits=LIMITS,
                start_commit=START_COMMIT, summary=summarise(rows, variants), pairs=rows)
     bad = bad_summary_fields(doc["summary"])
     if bad:   # never replace a good result by a broken one (raised into main: exit non-zero)
@@ -254,7 +254,8 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="pairs dressed at once")
     ap.add_argument("--variants", default="ours,nearest,start")
     ap.add_argument("--start-tree", default="/tmp/base11", help=f"git worktree of {START_COMMIT}")
-    ap.add_argument("--full", action="store_true", help="standard quality (default: draft, 20+8 frames)")
+    ap.add_argument("--quick", action="store_true",
+                    help="draft quality, 20+8 frames (default: the product's defaults, what a user gets)")
     ap.add_argument("--generate-only", action="store_true", help="build the corpus and stop")
     ap.add_argument("--skip-done", action="store_true", help="skip pair x variant already dressed in --out")
     ap.add_argument("--out", default=str(RESULTS))
@@ -289,10 +290,10 @@ def main(argv=None) -> int:
         todo = [v for v in variants if v not in done.get(p.name, set())]
         if not todo:
             return None
-        r = run_pair(p, meta, todo, start_tree, a.full)
+        r = run_pair(p, meta, todo, start_tree, not a.quick)
         with lock:   # results land as they come: a long run can be read (and committed) midway
             new.append(r)
-            rows, vs = write_results(a.out, new, a.full)
+            rows, vs = write_results(a.out, new, not a.quick)
             for v in ("ours", "start"):
                 if v in vs:
                     contact_sheet(rows, v, sheet_path(a.out, v))
@@ -300,7 +301,7 @@ def main(argv=None) -> int:
 
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
         list(ex.map(one, pairs))
-    rows, all_variants = write_results(a.out, new, a.full)
+    rows, all_variants = write_results(a.out, new, not a.quick)
     print_table(rows, all_variants)
     print("\nsummary:", json.dumps(summarise(rows, all_variants), indent=1))
     for v in ("ours", "start"):

@@ -140,7 +140,9 @@ def _cloth_constants() -> dict:
     return {"quality": st.QUALITY, "sew_frames": sewing.SEW_FRAMES,
             "raise_arms_max_arm_share": sewing.RAISE_ARMS_MAX_ARM_SHARE, "waist_band": waistband.WAIST_BAND,
             "waist_compliance": waistband.WAIST_COMPLIANCE,
-            "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "sliver_factor": SLIVER_FACTOR}
+            "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
+            "shoulder_bind": waistband.SHOULDER_BIND,
+            "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "sliver_factor": SLIVER_FACTOR}
 
 
 def _materials_files(opts):
@@ -199,13 +201,15 @@ def _box_constants() -> dict:
 
 
 def _upright_constants() -> dict:
+    from .correspond import body_to_proxy
     from .solve import humanoid
 
-    return {"upright": humanoid.UPRIGHT_MIN_HEIGHT_RATIO}
+    return {"upright": humanoid.UPRIGHT_MIN_HEIGHT_RATIO, "facing_margin": body_to_proxy.FACING_MARGIN,
+            "facing_max_residual": body_to_proxy.FACING_MAX_RESIDUAL}
 
 
 GARMENT_CORR = Stage(
-    "garment_corr", 1, "garment", (), st.GarmentCorrespondence,
+    "garment_corr", 2, "garment", (), st.GarmentCorrespondence,
     run=lambda inp, deps, o: st.garment_correspondence(inp.outfit.vertices, inp.outfit.faces, inp.body, o.method,
                                                        o.net),
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _garment_corr_options()),
@@ -215,7 +219,7 @@ GARMENT_FIT = Stage(
     run=lambda inp, deps, o: st.fit_garment(inp.outfit.vertices, inp.outfit.faces, deps["garment_corr"], inp.body, o),
     options=lambda inp: st.GarmentFitStageOptions(), reads=_garment_mesh, constants=_box_constants)
 BODY_CORR = Stage(
-    "body_corr", 1, "character", (), st.BodyCorrespondence,
+    "body_corr", 2, "character", (), st.BodyCorrespondence,
     run=lambda inp, deps, o: st.body_correspondence(inp.character.vertices, inp.character.faces, inp.body, o.method,
                                                     o.net),
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _body_corr_options()),
@@ -231,7 +235,7 @@ CHARACTER_SDF = Stage(
     run=lambda inp, deps, o: st.CharacterSDF.build(inp.character, o.voxel),
     options=lambda inp: st.SDFStageOptions(), reads=_character_mesh, reads_body=False, lazy=True)
 CLOTH = Stage(
-    "cloth", 1, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth", 2, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp),
     files=_materials_files, constants=_cloth_constants)

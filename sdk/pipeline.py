@@ -164,6 +164,9 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
         if corr.method != "network" and opts.correspondence == "auto":
             log.fallbacks.append(f"{what} correspondence: {corr.method}")
     log.warnings.extend(res["garment_fit"].warnings())   # an implausible inside fit is never silent
+    if (bcorr.facing_residuals or {}).get("undetermined"):
+        log.warnings.append("character facing could not be measured (the body network does not recognise it "
+                            "well enough); taken as given (+z): check that the garment is not on backwards")
     if "seam_repair" in cloth.info:
         r = cloth.info["seam_repair"]
         log.warnings.append(f"box-mesh garment: {r['sliver_edges']} seam-bridge edges given cloth rest lengths; "

@@ -24,7 +24,7 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .solve.waistband import WAIST_COMPLIANCE, anchor_vertices, outfit_waistbands
+from .solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, WAIST_COMPLIANCE, anchor_vertices, outfit_shoulders, outfit_waistbands
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
@@ -123,13 +123,15 @@ class CharacterSDF:
 class ClothScene:
     """The cloth problem of one outfit, built once and shared by :func:`drape` and
     :func:`settle_resized`: rest shape (the outfit's vertices), faces, pieces and layers,
-    per-piece materials and solver effort (``options``), the box-mesh rest repair, and the
-    waistband vertices held at the body (outfit numbering)."""
+    per-piece materials and solver effort (``options``), the box-mesh rest repair, the
+    waistband vertices held at the body and the tops' shoulder bands held where they rest on
+    it (outfit numbering)."""
 
     outfit: Outfit
     repair: RestRepair
     options: ClothOptions
     waist: np.ndarray
+    shoulders: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def box_mesh(self) -> bool:
@@ -145,18 +147,19 @@ class ClothScene:
         # on a slim character slides down the legs
         waist = outfit_waistbands(outfit.offsets, outfit.garments, gcorr, body)
         return cls(outfit=outfit, repair=repair_box_mesh_rest(outfit.vertices, outfit.faces), options=copts,
-                   waist=waist)
+                   waist=waist, shoulders=outfit_shoulders(outfit.offsets, outfit.garments, gcorr, body))
 
     def simulate(self, start, seq, weightless_frames: int = 0, pin_start: int = 0, progress=None) -> ClothResult:
         """Run the solver from ``start`` (N,3) m along the body sequence ``seq``;
         ``progress(frame, n_frames)`` is called after every frame."""
         o = self.outfit
-        pins = cloth_pins(o, self.waist, seq, np.asarray(start, np.float64), pin_start)
+        pins = cloth_pins(o, self.waist, seq, np.asarray(start, np.float64), pin_start, self.shoulders)
         res = simulate(start, o.faces, o.vertices, seq, replace(self.options, weightless_frames=weightless_frames),
                        face_piece=o.piece[o.faces[:, 0]], face_layer=o.layer[o.faces[:, 0]],
                        piece_names=list(o.piece_names), rest_triangles=self.repair.rest_triangles, pins=pins,
                        progress=progress)
         res.info["waistband_vertices"] = int(len(self.waist))
+        res.info["shoulder_band_vertices"] = int(len(self.shoulders))
         return res
 
 
@@ -322,20 +325,32 @@ def riding_targets(x0: np.ndarray, seq) -> np.ndarray:
     return on_body + lift[None, :, None] * n + (off - lift[:, None] * n[0])[None]
 
 
-def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0):
-    """One solver :class:`Pins` for the waistbands and the user's pins (None when there are none).
+def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_frame: int = 0,
+               shoulders: np.ndarray | None = None):
+    """One solver :class:`Pins` for the waistbands, the tops' shoulder bands and the user's pins
+    (None when there are none).
 
-    Without user pins the waistbands are attached by the solver itself (bound where they are at
-    ``start_frame``). With user pins every pin gets per-frame targets: attached ones (waistbands,
-    ``attach``) ride on the proxy by :func:`riding_targets` (bound where they start), ``fix``
-    ones hold their start position. All share the waistband's soft-but-stiff compliance (pins
-    reach their targets within micrometres at the solver's substep), so they can start after a
-    box mesh's sewing frames.
+    Without user pins the waistbands and shoulder bands are attached by the solver itself (bound
+    where they are at ``start_frame``; shoulder-band vertices only within SHOULDER_BIND of the
+    body then). With user pins every pin gets per-frame targets: attached ones (waistbands,
+    shoulder bands near the body at frame 0, ``attach``) ride on the proxy by
+    :func:`riding_targets` (bound where they start), ``fix`` ones hold their start position. All
+    share the waistband's soft-but-stiff compliance (pins reach their targets within
+    micrometres at the solver's substep), so they can start after a box mesh's sewing frames.
     """
     att, fix = outfit_user_pins(outfit)
+    sh = np.setdiff1d(np.zeros(0, np.int64) if shoulders is None else shoulders, waist)
     if not len(att) and not len(fix):
-        return Pins(waist, attach_to_body=True, compliance=WAIST_COMPLIANCE, start_frame=start_frame) \
-            if len(waist) else None
+        idx = np.concatenate([waist, sh])
+        radius = np.concatenate([np.full(len(waist), np.inf), np.full(len(sh), SHOULDER_BIND)])
+        comp = np.concatenate([np.full(len(waist), WAIST_COMPLIANCE), np.full(len(sh), SHOULDER_COMPLIANCE)])
+        return Pins(idx, attach_to_body=True, compliance=comp, start_frame=start_frame,
+                    bind_radius=radius) if len(idx) else None
+    if len(sh):
+        from .geometry import SurfaceIndex
+
+        d = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0[sh])[0]
+        waist = np.union1d(waist, sh[np.abs(d) <= SHOULDER_BIND])
     att = np.union1d(np.setdiff1d(waist, fix), att)
     idx = np.concatenate([att, fix])
     targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
@@ -353,9 +368,12 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     around the body before it starts to move. ``sdf``: a function returning the character's
     :class:`CharacterSDF` (called only when frames collide with the character).
     """
-    from .solve.transition import make_transition
+    from .solve.transition import make_transition, rigid_alignment
 
-    start = gfit.params()
+    start, x0 = gfit.params(), scene.outfit.vertices
+    if not len(outfit_user_pins(scene.outfit)[1]):   # "fix" pins keep the garment file's frame
+        start, align = rigid_alignment(body, start, cfit.params())
+        x0 = align.apply(x0)
     raised = scene.box_mesh and gcorr is not None and arm_coverage(gcorr, body) < RAISE_ARMS_MAX_ARM_SHARE
     if raised:
         start = sewing_pose(body, start)
@@ -368,7 +386,7 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     if sew:
         seq = replace(seq, vertices=np.concatenate([np.repeat(seq.vertices[:1], sew, axis=0), seq.vertices]),
                       alpha=np.concatenate([np.zeros(sew), seq.alpha]))
-    res = scene.simulate(scene.outfit.vertices, seq, weightless_frames=sew, pin_start=sew, progress=progress)
+    res = scene.simulate(x0, seq, weightless_frames=sew, pin_start=sew, progress=progress)
     if scene.box_mesh:
         r = scene.repair
         res.info["seam_repair"] = {"sliver_edges": r.n_sliver_edges, "median_edge_m": r.median_edge,

@@ -522,3 +522,46 @@ def test_shipped_materials_match_their_schema(tmp_path):
     p.write_text(json.dumps(bad))
     with pytest.raises(OptionsError, match="density"):
         load_materials(p)
+
+
+def test_attached_pins_bind_only_within_their_radius():
+    """Shoulder bands (issue 11): attached pins farther than bind_radius from the body when they
+    bind stay free; the near ones ride on it."""
+    sv, sf = icosphere(3, 0.2)
+    near = tube(30, 4, 0.205, -0.02, 0.02, axis=1)
+    far = tube(30, 4, 0.30, -0.02, 0.02, axis=1)
+    v = np.concatenate([near[0], far[0]])
+    f = np.concatenate([near[1], far[1] + len(near[0])])
+    frames = np.stack([sv + [0, 0.1 * k / 19, 0] for k in range(20)])
+    pins = Pins(np.arange(len(v)), attach_to_body=True, compliance=1e-6, bind_radius=0.02)
+    r = simulate(v, f, v, BodySequence(frames, sf), ClothOptions(**FAST, follow_body=0.0), pins=pins)
+    n = len(near[0])
+    np.testing.assert_allclose(r.vertices[:n, 1] - v[:n, 1], 0.1, atol=2e-3)
+    assert np.all(r.vertices[n:, 1] < v[n:, 1] - 0.05)       # free: it fell
+    with pytest.raises(OptionsError, match="bind_radius"):
+        simulate(v, f, v, BodySequence(frames, sf), ClothOptions(**FAST),
+                 pins=Pins(np.arange(4), attach_to_body=True, compliance=1e-6, bind_radius=np.ones(3)))
+
+
+def test_rigid_alignment_moves_the_start_body_rigidly():
+    """The transition's rigid part (root rotation, pelvis position) is applied to the start body
+    and the garment before the solver runs (issue 11): the aligned start body is the start body
+    moved by that map, with its pelvis where the end body has it."""
+    from sdk.body import load_default_body
+    from sdk.solve.transition import rigid_alignment
+
+    body = load_default_body()
+    rng = np.random.default_rng(3)
+    p0 = rng.normal(0, 0.1, (body.J, 3))
+    p1 = rng.normal(0, 0.1, (body.J, 3))
+    p1[0] = [0, 0.5, 0]                                   # turned 29 degrees about y
+    start = dict(pose=p0, betas=rng.normal(0, 0.5, body.B), transl=np.zeros(3))
+    end = dict(pose=p1, betas=rng.normal(0, 0.5, body.B), transl=np.array([0.1, 0.9, -0.2]),
+               scale=np.full(3, 1.05))
+    aligned, align = rigid_alignment(body, start, end)
+    v0 = body.forward(start["pose"], start["betas"], start["transl"]).vertices
+    out = body.forward(aligned["pose"], aligned["betas"], aligned["transl"])
+    np.testing.assert_allclose(out.vertices, align.apply(v0), atol=1e-9)
+    np.testing.assert_allclose(out.joints[0], body.forward(p1, end["betas"], end["transl"], None, end["scale"]).joints[0],
+                               atol=1e-9)
+    np.testing.assert_allclose(align.R @ align.R.T, np.eye(3), atol=1e-12)

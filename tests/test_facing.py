@@ -45,3 +45,27 @@ def test_turned_characters_are_dressed_or_refused(path, body, model, renderer):
         with pytest.raises(CharacterFacingError, match=re.escape(f"faces {facing}")) as e:
             body_to_proxy(_turned(ch.vertices, deg), ch.faces, body, model=model, renderer=renderer)
         assert isinstance(e.value, NotHumanoidError) and e.value.facing == facing
+
+
+def test_facing_needs_a_clear_win():
+    """Residuals measured on the realistic corpus (m): unturned characters whose best turned
+    candidate won by 0.4 % (arms forward) or by 4 % at 22 cm (child proportions: not recognised)
+    stay as given; turned ones are still found."""
+    from sdk.correspond.body_to_proxy import decide_facing
+
+    assert decide_facing({0: 0.0533, 90: 0.0531, 180: 0.098, -90: 0.0534})[0] == 0
+    yaw, scores = decide_facing({0: 0.2248, 90: 0.2176, 180: 0.2498, -90: 0.2155})
+    assert yaw == 0 and scores["undetermined"]
+    assert decide_facing({0: 0.0385, 90: 0.0288, 180: 0.0463, -90: 0.087})[0] == 90
+    assert decide_facing({0: 0.087, 90: 0.0385, 180: 0.0288, -90: 0.0463})[0] == 180
+    assert "undetermined" not in decide_facing({0: 0.0288, 90: 0.0463, 180: 0.087, -90: 0.0385})[1]
+
+
+def test_garment_turn_needs_a_facing_vote():
+    """Box meshes vote "looks turned" both ways (corpus box trousers: 6.6 as given, 3.4 turned):
+    kept as given; a turned training-like garment (14.6 vs -14.2) is turned."""
+    from sdk.correspond.garment_to_proxy import keep_turned
+
+    assert not keep_turned(6.65, 3.37)
+    assert keep_turned(14.63, -14.15)
+    assert not keep_turned(-14.15, 14.63)

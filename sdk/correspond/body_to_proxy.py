@@ -180,6 +180,13 @@ def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weig
 
 
 _CENTRAL = np.array([0, 3, 6, 9, 12, 15])   # pelvis, spine1-3, neck, head
+#: a turned facing wins only when its residual is below this share of the as-given one: on the
+#: realistic corpus two unturned characters (arms forward, child) lost to a turn by 0.4 % and
+#: 4 %, while the demo turned 90 degrees wins by 6 % and the corpus' turned robots by 25-67 %
+FACING_MARGIN = 0.97
+#: m: above this best residual the network does not recognise the character well enough to
+#: tell its facing (child proportions: 21.5 cm; recognised characters: 3-12 cm)
+FACING_MAX_RESIDUAL = 0.15
 _AXES = {0: "+z", 90: "+x", 180: "-z", -90: "-x", -180: "-z"}
 
 
@@ -203,9 +210,11 @@ def facing_yaw(samples, model, g, cams, v, f, body_height: float) -> tuple[float
     -x: the hint is the character's left in camera space, so the same renders serve): each
     candidate's canonical predictions are fitted rigidly to the character; told the wrong
     facing, the network's sides contradict the geometry and the fit's residual grows. Returns
-    (the best candidate's yaw in degrees, +z towards +x; per-candidate residuals m). On the demo
-    character told the right facing the residual is 7.8 cm, 90 degrees off 8.3 / 12.2 cm (the
-    two sides), backwards 13.8 cm; turned +-30 degrees the nearest candidate still wins."""
+    (yaw in degrees, +z towards +x; per-candidate residuals m, and "undetermined": True when the
+    best residual is above FACING_MAX_RESIDUAL). A turn is reported only when it beats the
+    as-given facing by FACING_MARGIN; otherwise the character is taken as given (yaw 0). On the
+    demo character told the right facing the residual is 7.8 cm, 90 degrees off 8.3 / 12.2 cm
+    (the two sides), backwards 13.8 cm; turned +-30 degrees the nearest candidate still wins."""
     res = {}
     for cand in (0, 90, 180, -90):
         a = np.radians(cand)
@@ -215,8 +224,20 @@ def facing_yaw(samples, model, g, cams, v, f, body_height: float) -> tuple[float
         pred = np.c_[np.abs(c[:, 0]) * np.where(sp >= 0.5, 1.0, -1.0), c[:, 1:]] * body_height
         w = np.where(seen, np.exp(-spread / 0.03), 0.0) + 1e-12
         res[cand] = _yaw_fit(pred, v, w)
-    best = min(res, key=lambda k: res[k][1])
-    return float(best), {str(k): round(r[1], 4) for k, r in res.items()}
+    return decide_facing({k: r[1] for k, r in res.items()})
+
+
+def decide_facing(residuals: dict) -> tuple[float, dict]:
+    """(yaw degrees, scores) from each candidate yaw's residual (m): the best candidate when it
+    is recognised (below FACING_MAX_RESIDUAL) and beats the as-given facing (0) by FACING_MARGIN,
+    else 0 (scores["undetermined"] says when no candidate was recognised)."""
+    best = min(residuals, key=residuals.get)
+    scores = {str(k): round(float(r), 4) for k, r in residuals.items()}
+    if residuals[best] > FACING_MAX_RESIDUAL:
+        return 0.0, dict(scores, undetermined=True)
+    if residuals[best] >= FACING_MARGIN * residuals[0]:
+        best = 0
+    return float(best), scores
 
 
 def check_facing(yaw: float) -> None:

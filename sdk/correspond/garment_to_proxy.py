@@ -16,8 +16,11 @@ as given and turned by 180 degrees about the vertical axis (operators are intrin
 input features change).  Both predictions are usually equally self-consistent (the network maps
 whatever faces +z to the body's front), so the decision uses the model's facing head: an
 area-weighted vote "this garment looks turned away", trained on turned garments.  The turned
-evaluation is kept only if its vote is lower than the as-given one by ``FACING_MARGIN`` (a wrong
-turn is far worse than keeping a front/back-symmetric garment as given).  Models without the
+evaluation is kept only if its vote is lower than the as-given one by ``FACING_MARGIN`` and
+itself says "facing" (below 0): a wrong turn is far worse than keeping a front/back-symmetric
+garment as given, and on box meshes (flat panels, outside what the head was trained on) both
+evaluations vote "turned" (box trousers of the realistic corpus: 6.6 and 3.4, so the margin
+alone turned them backwards; turned training-like garments: -4 to -14).  Models without the
 facing head fall back to the self-consistency score (residual to the proxy surface + part
 disagreement), named as such in ``facing_scores["method"]``.
 """
@@ -126,6 +129,12 @@ def _softmax(z: np.ndarray) -> np.ndarray:
     return e / e.sum(1, keepdims=True)
 
 
+def keep_turned(as_given_vote: float, turned_vote: float) -> bool:
+    """Whether the turned evaluation wins, from the facing head's two "looks turned" votes
+    (logits): it must be lower by FACING_MARGIN and itself say "facing" (below 0)."""
+    return as_given_vote - turned_vote > FACING_MARGIN and turned_vote < 0
+
+
 def _evaluate(model, xn, normals, ops, index, body):
     can, logits, facing = model.run(input_features(xn, normals), ops)
     dist, pt, face, bary = index.query(can)
@@ -179,7 +188,7 @@ def garment_to_proxy(vertices, faces, body=None, options: GarmentCorrOptions | N
         if model.has_facing:
             scores = {"method": "facing head", "as_given": a["facing"], "turned_180": b["facing"],
                       "margin": FACING_MARGIN}
-            if a["facing"] - b["facing"] > FACING_MARGIN:
+            if keep_turned(a["facing"], b["facing"]):
                 facing = "turned_180"
         else:
             scores = {"method": "residual (fallback: model has no facing head)", "as_given": a["score"],

@@ -201,3 +201,41 @@ def make_transition(body, start, end, n_transition: int = 30, n_static: int = 10
         character_frames = int(n_static)
     return BodySequence(verts, faces, s1, alpha, character_vertices, character_faces,
                         character_frames or 0)
+
+
+@dataclass(frozen=True)
+class RigidAlignment:
+    """The rigid part of a transition, applied before the cloth solver starts: the root's
+    rotation ``R`` (3,3) and the pelvis moving from ``c0`` (3,) m to ``c1`` (3,) m.
+
+    A garment made at the origin and worn by a character standing 0.9 m higher (or turned by
+    30°) would otherwise be carried there by the solver: the cloth near the body follows it,
+    the rest lags by inertia and pulls the garment down off the shoulders. Moving body and
+    garment together first leaves the solver only the articulation and shape change."""
+    R: np.ndarray
+    c0: np.ndarray
+    c1: np.ndarray
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """(N,3) m points of the start frame -> the aligned start frame."""
+        return (np.asarray(points, np.float64) - self.c0) @ self.R.T + self.c1
+
+
+def rigid_alignment(body, start: dict, end: dict) -> tuple[dict, RigidAlignment]:
+    """(start with the end's root rotation and pelvis position, the rigid map between them).
+
+    start / end as for :func:`make_transition` (dicts of body-model parameters). The new start
+    body is exactly the old one moved rigidly: the root rotation turns the whole body about its
+    pelvis joint, and the translation moves that joint to where the end body has it."""
+    J = int(getattr(body, "J", 24))
+    B = int(getattr(body, "B", None) or np.asarray(body.shapedirs).shape[-1])
+    V = int(getattr(body, "V", None) or len(body.v_template))
+    p0, b0, t0, _, _ = _params(start, "start", J, B, V)
+    p1, b1, t1, d1, s1 = _params(end, "end", J, B, V)
+    c0 = np.asarray(body.forward(p0, b0, t0).joints[0], np.float64)
+    c1 = np.asarray(body.forward(p1, b1, t1, d1, s1).joints[0], np.float64)
+    R = (Rotation.from_rotvec(p1[0]) * Rotation.from_rotvec(p0[0]).inv()).as_matrix()
+    pose = p0.copy()
+    pose[0] = p1[0]
+    aligned = dict(start, pose=pose, betas=b0, transl=t0 + (c1 - c0), displacement=None, scale=None)
+    return aligned, RigidAlignment(R, c0, c1)

@@ -1,8 +1,10 @@
 """Waistband of a bottom garment: the open-edge vertices the cloth solver holds at the waist.
 
 Bottoms (trousers, shorts, skirts) are held at the waist as a waistband or belt would hold
-them: without it a loose waist on a slim character slides down the legs. Tops and dresses need
-no hold (the shoulders carry them). Units: metres, y-up.
+them: without it a loose waist on a slim character slides down the legs. Tops and dresses are
+held where their neckline and shoulders rest on the body (within SHOULDER_BIND of it when the
+cloth starts moving): the solver's friction alone let loose tops slide down the arms when the
+arms came down from the pose the garment was made in. Units: metres, y-up.
 """
 from __future__ import annotations
 
@@ -15,6 +17,12 @@ WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth
 #: a garment with less than this share of its vertices on the upper body is a bottom
 BOTTOM_MAX_UPPER_SHARE = 0.05
 TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
+#: m: a top's band vertices at most this far from the body when pins bind are held there
+SHOULDER_BIND = 0.02
+#: m/N: a shoulder band is held softly, a guide against sliding rather than a seam to the body.
+#: Demo t-shirt mean strain / slid: no hold 2.96 % / 0.017, 1e-4 4.38 % / 0.000, 1.0 3.57 % /
+#: 0.002; corpus t-shirt on plain_A: slid 0.124 without, 0.038 at 1.0
+SHOULDER_COMPLIANCE = 1.0
 
 
 def corr_parts(corr, body) -> np.ndarray:
@@ -45,6 +53,19 @@ def outfit_waistbands(offsets, garments: list, corr, body) -> np.ndarray:
     out = [np.zeros(0, np.int64)]
     for g, a, b in zip(garments, offsets[:-1], offsets[1:]):
         out.append(a + waistband(g.vertices, g.faces, corr.subset(a, b), body))
+    return np.concatenate(out)
+
+
+def outfit_shoulders(offsets, garments: list, corr, body) -> np.ndarray:
+    """The top band (:func:`anchor_vertices`) of every garment that is not a bottom, outfit
+    numbering; empty without a correspondence."""
+    if corr is None:
+        return np.zeros(0, np.int64)
+    out = [np.zeros(0, np.int64)]
+    for g, a, b in zip(garments, offsets[:-1], offsets[1:]):
+        c = corr.subset(a, b)
+        if not len(waistband(g.vertices, g.faces, c, body)):
+            out.append(a + anchor_vertices(g, c, body))
     return np.concatenate(out)
 
 

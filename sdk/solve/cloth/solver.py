@@ -52,15 +52,19 @@ class Pins:
     indices (K,) int.  targets: None (hold the initial positions), (K,3) fixed world
     positions, or (T,K,3) one per frame (blended over substeps).  attach_to_body: the pins
     ride on the body surface point they start nearest to (plus their initial offset), e.g.
-    a waistband.  compliance 0 = hard pins (infinite mass); > 0 = soft attachment (m/N).
+    a waistband.  compliance 0 = hard pins (infinite mass); > 0 = soft attachment (m/N);
+    scalar, or (K,) per pin (soft pins only).
     start_frame: the pins act from this frame on (attached pins bind to the body where the
     garment is then, e.g. after a box mesh's sewing frames); before it they are free.
+    bind_radius: m, scalar or (K,): soft attached pins farther than this from the body when
+    they bind stay free (a neckline held where it rests on the shoulders, not where it hangs).
     """
     indices: np.ndarray
     targets: np.ndarray | None = None
     attach_to_body: bool = False
-    compliance: float = 0.0
+    compliance: object = 0.0
     start_frame: int = 0
+    bind_radius: object = np.inf
 
 
 @dataclass
@@ -434,9 +438,13 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
                                f"got {t.shape}")
         if not np.all(np.isfinite(tg)):
             raise OptionsError("pins.targets holds non-finite values")
-    if not pins.compliance >= 0:
-        raise OptionsError(f"pins.compliance: must be >= 0, got {pins.compliance}")
-    if not (0 <= int(pins.start_frame) < n_frames) or (pins.start_frame > 0 and pins.compliance == 0):
+    c = np.asarray(pins.compliance, dtype=np.float64)
+    if c.shape not in ((), (len(idx),)) or not np.all(c >= 0) or (c.ndim and np.any(c == 0)):
+        raise OptionsError(f"pins.compliance: a scalar >= 0 or ({len(idx)},) array > 0, got {pins.compliance!r}")
+    r = np.asarray(pins.bind_radius, dtype=np.float64)
+    if r.shape not in ((), (len(idx),)) or np.any(np.isnan(r)) or np.any(r <= 0):
+        raise OptionsError(f"pins.bind_radius: a positive scalar or ({len(idx)},) array, got shape {r.shape}")
+    if not (0 <= int(pins.start_frame) < n_frames) or (pins.start_frame > 0 and np.all(c == 0)):
         raise OptionsError(f"pins.start_frame: must be in [0, {n_frames}) and needs soft pins "
                            f"(compliance > 0) when > 0, got {pins.start_frame}")
     return idx, tg
@@ -510,7 +518,7 @@ def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
                        rest_triangles)
     pin_idx, pin_tg = _pin_targets(pins, x0, T)
     w = G.w.copy()
-    hard = pin_idx is not None and pins.compliance == 0
+    hard = pin_idx is not None and np.all(np.asarray(pins.compliance) == 0)
     if hard:
         w[pin_idx] = 0.0
     G.stretch.prepare(w)

@@ -49,8 +49,8 @@ class ClothState:
     contact: the body-contact state (active set, candidates, certificates, stuck counters).
     carry: the previous frame's end query, reused as the next frame's start query.
     prev_topo / prev_body / start_surf: the collider at the end of the previous frame.
-    attach: body binding of attached pins (made when they start); last_target: their last
-    target; pin_targets (T,K,3) per-frame pin targets ("hold" pins rebind at start_frame).
+    attach: body binding of attached pins (made when they start); pin_gain (K,) 0/1: attached
+    pins bound within their bind radius (None: all); last_target: their last target; pin_targets (T,K,3) per-frame pin targets ("hold" pins rebind at start_frame).
     stats: per-frame arrays named in STAT_NAMES; frames (T,N,3) float32 or None;
     timings: seconds per phase; projections: constraint projections so far.
     """
@@ -67,6 +67,7 @@ class ClothState:
     frame: int = 0
     carry: object = None
     attach: tuple | None = None
+    pin_gain: np.ndarray | None = None
     last_target: np.ndarray | None = None
     projections: int = 0
     settled_substeps_skipped: int = 0
@@ -185,6 +186,9 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         pi = model.pin_idx
         state.attach = (pr0.face[pi], pr0.bary[pi], x[pi] - pr0.closest[pi], topo,
                         ~np.isfinite(pr0.dist[pi]))
+        r = np.asarray(model.pins.bind_radius, np.float64)
+        if np.any(np.isfinite(r)):
+            state.pin_gain = (np.abs(pr0.dist[pi]) <= r).astype(np.float64)
     fol = shift = None
     dBsT = dBT * (1.0 / nsub) if moving else None      # body motion per substep (3,V)
     if moving and o.follow_body > 0:
@@ -244,9 +248,12 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
         if do_bend:
             G.bend.project(xp, hb2)
         if fr.pins_on and not model.hard:
-            a = model.pins.compliance / h2
+            a = np.asarray(model.pins.compliance, np.float64) / h2
             wp = model.w[pin_idx]
-            xp[pin_idx] += (tgt - xp[pin_idx]) * (wp / (wp + a + _EPS))[:, None]
+            gain = wp / (wp + a + _EPS)
+            if state.pin_gain is not None:
+                gain = gain * state.pin_gain
+            xp[pin_idx] += (tgt - xp[pin_idx]) * gain[:, None]
     state.projections += o.iterations * (o.stretch_iterations * len(G.stretch.edges)
                                          + do_bend * len(G.bend.stencils))
     # substep-limited motion: no vertex moves more than max_velocity * h (this also
