@@ -142,7 +142,7 @@ def _cloth_constants() -> dict:
             "waist_compliance": waistband.WAIST_COMPLIANCE,
             "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
             "shoulder_bind": waistband.SHOULDER_BIND,
-            "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "sliver_factor": SLIVER_FACTOR}
+            "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "shoulder_lift_only": waistband.SHOULDER_LIFT_ONLY, "sliver_factor": SLIVER_FACTOR}
 
 
 def _materials_files(opts):

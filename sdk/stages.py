@@ -24,7 +24,7 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, WAIST_COMPLIANCE, anchor_vertices, outfit_shoulders, outfit_waistbands
+from .solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, WAIST_COMPLIANCE, anchor_vertices, outfit_shoulders, outfit_waistbands
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
@@ -345,7 +345,8 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
         radius = np.concatenate([np.full(len(waist), np.inf), np.full(len(sh), SHOULDER_BIND)])
         comp = np.concatenate([np.full(len(waist), WAIST_COMPLIANCE), np.full(len(sh), SHOULDER_COMPLIANCE)])
         return Pins(idx, attach_to_body=True, compliance=comp, start_frame=start_frame,
-                    bind_radius=radius) if len(idx) else None
+                    bind_radius=radius, lift_only=np.r_[np.zeros(len(waist), bool), np.full(len(sh), SHOULDER_LIFT_ONLY)]) \
+            if len(idx) else None
     if len(sh):
         from .geometry import SurfaceIndex
 

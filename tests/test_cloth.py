@@ -565,3 +565,18 @@ def test_rigid_alignment_moves_the_start_body_rigidly():
     np.testing.assert_allclose(out.joints[0], body.forward(p1, end["betas"], end["transl"], None, end["scale"]).joints[0],
                                atol=1e-9)
     np.testing.assert_allclose(align.R @ align.R.T, np.eye(3), atol=1e-12)
+
+
+def test_lift_only_pins_pull_up_never_sideways():
+    """A lift-only pin (shoulder bands, issue 11) holds a hanging sheet up like a pin, but a pin
+    whose target moves sideways does not drag the cloth along."""
+    v, f = grid_sheet(9, 0.2, y=1.0)
+    far_v, far_f = icosphere(1, 0.05, (0, -5, 0))
+    T = 15
+    body = BodySequence.static(far_v, far_f, T)
+    top = np.nonzero(v[:, 2] == v[:, 2].min())[0]
+    side = np.stack([v[top] + [0.1 * k / (T - 1), 0, 0] for k in range(T)])
+    hold = simulate(v, f, v, body, ClothOptions(**FAST), pins=Pins(top, targets=side, compliance=1e-6, lift_only=True))
+    free = simulate(v, f, v, body, ClothOptions(**FAST))
+    assert hold.vertices[top, 1].min() > 1.0 - 2e-3 > free.vertices[top, 1].max()   # held up
+    assert np.abs(hold.vertices[top, 0] - v[top, 0]).max() < 0.02                      # not dragged 10 cm

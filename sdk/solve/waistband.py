@@ -19,10 +19,13 @@ BOTTOM_MAX_UPPER_SHARE = 0.05
 TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
 #: m: a top's band vertices at most this far from the body when pins bind are held there
 SHOULDER_BIND = 0.02
-#: m/N: a shoulder band is held softly, a guide against sliding rather than a seam to the body.
-#: Demo t-shirt mean strain / slid: no hold 2.96 % / 0.017, 1e-4 4.38 % / 0.000, 1.0 3.57 % /
-#: 0.002; corpus t-shirt on plain_A: slid 0.124 without, 0.038 at 1.0
+#: m/N: a shoulder band is held softly, a guide against sliding rather than a seam to the body,
+#: and only upwards (SHOULDER_LIFT_ONLY: it stops the garment sliding down, never pulls it
+#: sideways). Demo t-shirt mean strain / slid / clipped faces: no hold 2.96 % / 0.017 / 0.99 %;
+#: full hold at 1e-4 4.38 % / 0.000 / 0.66 %, at 1.0 3.57 % / 0.002 / 0.87 %; lift-only at 1.0
+#: 3.18 % / -0.001 / 0.85 %. Corpus t-shirt on plain_A, slid: 0.124 without, 0.049 lift-only.
 SHOULDER_COMPLIANCE = 1.0
+SHOULDER_LIFT_ONLY = True
 
 
 def corr_parts(corr, body) -> np.ndarray:

@@ -58,6 +58,8 @@ class Pins:
     garment is then, e.g. after a box mesh's sewing frames); before it they are free.
     bind_radius: m, scalar or (K,): soft attached pins farther than this from the body when
     they bind stay free (a neckline held where it rests on the shoulders, not where it hangs).
+    lift_only: bool or (K,): soft pins that only pull up (+y) towards their target, never
+    sideways or down: they stop a garment sliding down the body without pinning it in place.
     """
     indices: np.ndarray
     targets: np.ndarray | None = None
@@ -65,6 +67,7 @@ class Pins:
     compliance: object = 0.0
     start_frame: int = 0
     bind_radius: object = np.inf
+    lift_only: object = False
 
 
 @dataclass
@@ -441,6 +444,8 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
     c = np.asarray(pins.compliance, dtype=np.float64)
     if c.shape not in ((), (len(idx),)) or not np.all(c >= 0) or (c.ndim and np.any(c == 0)):
         raise OptionsError(f"pins.compliance: a scalar >= 0 or ({len(idx)},) array > 0, got {pins.compliance!r}")
+    if np.asarray(pins.lift_only).shape not in ((), (len(idx),)):
+        raise OptionsError(f"pins.lift_only: a bool or ({len(idx)},) array")
     r = np.asarray(pins.bind_radius, dtype=np.float64)
     if r.shape not in ((), (len(idx),)) or np.any(np.isnan(r)) or np.any(r <= 0):
         raise OptionsError(f"pins.bind_radius: a positive scalar or ({len(idx)},) array, got shape {r.shape}")

@@ -253,7 +253,11 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
             gain = wp / (wp + a + _EPS)
             if state.pin_gain is not None:
                 gain = gain * state.pin_gain
-            xp[pin_idx] += (tgt - xp[pin_idx]) * gain[:, None]
+            d = tgt - xp[pin_idx]
+            lift = np.broadcast_to(np.asarray(model.pins.lift_only, bool), gain.shape)
+            if lift.any():
+                d[lift] = np.c_[np.zeros(lift.sum()), np.maximum(d[lift, 1], 0.0), np.zeros(lift.sum())]
+            xp[pin_idx] += d * gain[:, None]
     state.projections += o.iterations * (o.stretch_iterations * len(G.stretch.edges)
                                          + do_bend * len(G.bend.stencils))
     # substep-limited motion: no vertex moves more than max_velocity * h (this also
