@@ -89,7 +89,7 @@ def dress_options(job: dict):
 
     o = job.get("options", {})
     kw = {k: o[k] for k in ("size", "frames", "static_frames", "character_frames", "seed", "quality",
-                            "correspondence") if k in o}
+                            "correspondence", "facing") if k in o}
     if "cache_dir" in job:
         kw["cache_dir"] = job["cache_dir"]
     return DressOptions(quiet=True, **kw).validate()

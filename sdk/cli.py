@@ -80,7 +80,7 @@ def _dress_options(args, **over):
 
     kw = dict(size=_size_arg(args), material=args.material, quiet=True,
               frames=args.frames, static_frames=args.static_frames, quality=args.quality,
-              correspondence=args.correspondence,
+              correspondence=args.correspondence, facing=args.facing.replace("-", "_"),
               # not a CLI option: short runs collide with the character in all the frames they have
               character_frames=max(0, min(DressOptions.character_frames, args.frames + args.static_frames)))
     if args.cache_dir is not None:
@@ -235,6 +235,9 @@ def _add_output_options(q, output_required: bool = True) -> None:
     q.add_argument("--correspondence", default="auto", choices=["auto", "nearest"],
                    help="'nearest': nearest-point projection onto the proxy instead of the networks "
                         "(the baseline, named as such in the result)")
+    q.add_argument("--facing", default="check", choices=["check", "as-given"],
+                   help="'check' (default): a character measured as turned away from +z is refused; "
+                        "'as-given': you vouch that it faces +z (skips the check)")
     q.add_argument("--pin", action="append", metavar="SOURCE",
                    help="vertices that ride on the body where they start (repeatable; SOURCE: group or "
                         "material name, @FILE of vertex indices, color:R,G,B)")

@@ -180,10 +180,10 @@ def _garment_corr_options():
     return GarmentCorrOptions()
 
 
-def _body_corr_options():
+def _body_corr_options(inp):
     from .correspond.body_to_proxy import BodyCorrOptions
 
-    return BodyCorrOptions()
+    return BodyCorrOptions(check_facing=_dress(inp).facing == "check")
 
 
 def _humanoid_constants() -> dict:
@@ -222,7 +222,7 @@ BODY_CORR = Stage(
     "body_corr", 2, "character", (), st.BodyCorrespondence,
     run=lambda inp, deps, o: st.body_correspondence(inp.character.vertices, inp.character.faces, inp.body, o.method,
                                                     o.net),
-    options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _body_corr_options()),
+    options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _body_corr_options(inp)),
     reads=_character_mesh, files=lambda o: (st.body_model(),) if o.method == "auto" else (),
     constants=_upright_constants)
 CHARACTER_FIT = Stage(

@@ -40,6 +40,9 @@ class DressOptions:
     correspondence: "auto" (the networks; a missing model file falls back to nearest-point
     projection, named in the result's fallbacks) or "nearest" (force that baseline).
     quality: cloth solver effort, "draft" (about half the work), "standard", "high".
+    facing: "check" (a character measured as turned away from +z is refused with
+    CharacterFacingError) or "as_given" (the caller vouches that it faces +z: no check; for the
+    rare character the measurement gets wrong).
     """
 
     size: object = None
@@ -52,6 +55,7 @@ class DressOptions:
     seed: int = 0
     quality: str = "standard"
     correspondence: str = "auto"
+    facing: str = "check"
 
     def validate(self) -> "DressOptions":
         for name in ("frames", "static_frames"):
@@ -63,6 +67,8 @@ class DressOptions:
             raise OptionsError("options.character_frames: must be an integer in [0, frames + static_frames]")
         if self.correspondence not in ("auto", "nearest"):
             raise OptionsError(f"options.correspondence: must be 'auto' or 'nearest', got {self.correspondence!r}")
+        if self.facing not in ("check", "as_given"):
+            raise OptionsError(f"options.facing: must be 'check' or 'as_given', got {self.facing!r}")
         if self.quality not in ("draft", "standard", "high"):
             raise OptionsError(f"options.quality: must be draft, standard or high, got {self.quality!r}")
         if isinstance(self.material, str):

@@ -49,11 +49,13 @@ def test_turned_characters_are_dressed_or_refused(path, body, model, renderer):
 
 def test_facing_needs_a_clear_win():
     """Residuals measured on the realistic corpus (m): unturned characters whose best turned
-    candidate won by 0.4 % (arms forward) or by 4 % at 22 cm (child proportions: not recognised)
+    candidate won by 0.4 % (arms forward), 4.2 % (long limbs, walking) or by 4 % at 22 cm (child
+    proportions: not recognised)
     stay as given; turned ones are still found."""
     from sdk.correspond.body_to_proxy import decide_facing
 
     assert decide_facing({0: 0.0533, 90: 0.0531, 180: 0.098, -90: 0.0534})[0] == 0
+    assert decide_facing({0: 0.0641, 90: 0.0811, 180: 0.0800, -90: 0.0614})[0] == 0      # long limbs, walking
     yaw, scores = decide_facing({0: 0.2248, 90: 0.2176, 180: 0.2498, -90: 0.2155})
     assert yaw == 0 and scores["undetermined"]
     assert decide_facing({0: 0.0385, 90: 0.0288, 180: 0.0463, -90: 0.087})[0] == 90
@@ -69,3 +71,17 @@ def test_garment_turn_needs_a_facing_vote():
     assert not keep_turned(6.65, 3.37)
     assert keep_turned(14.63, -14.15)
     assert not keep_turned(-14.15, 14.63)
+
+
+def test_facing_as_given_skips_the_check(body, model, renderer):
+    """The way out of a wrong refusal: the caller vouches for +z (DressOptions.facing)."""
+    from sdk.correspond.body_to_proxy import BodyCorrOptions
+    from sdk.pipeline import DressOptions
+    from sdk.errors import OptionsError
+
+    ch = load_character(DEMO_CHARACTER)
+    bc = body_to_proxy(_turned(ch.vertices, 180), ch.faces, body, BodyCorrOptions(check_facing=False), model=model,
+                       renderer=renderer)
+    assert bc.facing_yaw_deg is None
+    with pytest.raises(OptionsError, match="facing"):
+        DressOptions(facing="backwards").validate()

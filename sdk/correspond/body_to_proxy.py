@@ -181,9 +181,11 @@ def limb_side_vote(faces: np.ndarray, part: np.ndarray, side_p: np.ndarray, weig
 
 _CENTRAL = np.array([0, 3, 6, 9, 12, 15])   # pelvis, spine1-3, neck, head
 #: a turned facing wins only when its residual is below this share of the as-given one: on the
-#: realistic corpus two unturned characters (arms forward, child) lost to a turn by 0.4 % and
-#: 4 %, while the demo turned 90 degrees wins by 6 % and the corpus' turned robots by 25-67 %
-FACING_MARGIN = 0.97
+#: realistic corpus three unturned characters (arms forward, child, long limbs walking) lost to
+#: a turn by 0.4 %, 4 % and 4.2 %, while the demo turned 90 degrees wins by 6 % and the corpus'
+#: turned characters by 25-67 %. The margin is thin: DressOptions.facing="as_given" (CLI
+#: --facing as-given) is the way out when a character is refused wrongly
+FACING_MARGIN = 0.95
 #: m: above this best residual the network does not recognise the character well enough to
 #: tell its facing (child proportions: 21.5 cm; recognised characters: 3-12 cm)
 FACING_MAX_RESIDUAL = 0.15
@@ -247,7 +249,8 @@ def check_facing(yaw: float) -> None:
     facing = _AXES[int(yaw)]
     raise CharacterFacingError(
         f"character faces {facing} (turned about {yaw:.0f} degrees about the vertical axis from +z); "
-        f"it would be dressed backwards or sideways: rotate it by {-yaw:.0f} degrees about y so it faces +z",
+        f"it would be dressed backwards or sideways: rotate it by {-yaw:.0f} degrees about y so it faces +z "
+        f"(if it does face +z, the measurement is wrong: pass --facing as-given, DressOptions.facing='as_given')",
         yaw_deg=yaw, facing=facing)
 
 
