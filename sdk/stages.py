@@ -24,7 +24,8 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, WAIST_COMPLIANCE, anchor_vertices, outfit_shoulders, outfit_waistbands
+from .solve.waistband import (SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, WAIST_COMPLIANCE, anchor_vertices,
+                              outfit_shoulders, outfit_waistbands)
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
@@ -334,29 +335,38 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
     where they are at ``start_frame``; shoulder-band vertices only within SHOULDER_BIND of the
     body then). With user pins every pin gets per-frame targets: attached ones (waistbands,
     shoulder bands near the body at frame 0, ``attach``) ride on the proxy by
-    :func:`riding_targets` (bound where they start), ``fix`` ones hold their start position. All
-    share the waistband's soft-but-stiff compliance (pins reach their targets within
-    micrometres at the solver's substep), so they can start after a box mesh's sewing frames.
+    :func:`riding_targets` (bound where they start), ``fix`` ones hold their start position.
+    Waistbands and user pins share a soft-but-stiff compliance (they reach their targets within
+    micrometres at the solver's substep, and can start after a box mesh's sewing frames);
+    shoulder bands are softer and lift-only (:func:`_hold`).
     """
     att, fix = outfit_user_pins(outfit)
-    sh = np.setdiff1d(np.zeros(0, np.int64) if shoulders is None else shoulders, waist)
+    sh = np.setdiff1d(np.zeros(0, np.int64) if shoulders is None else shoulders, np.concatenate([waist, att, fix]))
     if not len(att) and not len(fix):
         idx = np.concatenate([waist, sh])
-        radius = np.concatenate([np.full(len(waist), np.inf), np.full(len(sh), SHOULDER_BIND)])
-        comp = np.concatenate([np.full(len(waist), WAIST_COMPLIANCE), np.full(len(sh), SHOULDER_COMPLIANCE)])
-        return Pins(idx, attach_to_body=True, compliance=comp, start_frame=start_frame,
-                    bind_radius=radius, lift_only=np.r_[np.zeros(len(waist), bool), np.full(len(sh), SHOULDER_LIFT_ONLY)]) \
+        return Pins(idx, attach_to_body=True, start_frame=start_frame, **_hold(len(waist), len(sh), SHOULDER_BIND)) \
             if len(idx) else None
-    if len(sh):
+    if len(sh):       # targets are bound at frame 0 here, so the bind radius is applied now
         from .geometry import SurfaceIndex
 
-        d = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0[sh])[0]
-        waist = np.union1d(waist, sh[np.abs(d) <= SHOULDER_BIND])
+        sh = sh[np.abs(SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0[sh])[0]) <= SHOULDER_BIND]
     att = np.union1d(np.setdiff1d(waist, fix), att)
-    idx = np.concatenate([att, fix])
-    targets = np.concatenate([riding_targets(x0[att], seq) if len(att) else np.zeros((seq.n_frames, 0, 3)),
+    ride = np.concatenate([att, sh])
+    idx = np.concatenate([ride, fix])
+    targets = np.concatenate([riding_targets(x0[ride], seq) if len(ride) else np.zeros((seq.n_frames, 0, 3)),
                               np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)
-    return Pins(idx, targets=targets, compliance=WAIST_COMPLIANCE, start_frame=start_frame)
+    hold = _hold(len(att), len(sh), np.inf)
+    return Pins(idx, targets=targets, start_frame=start_frame,
+                compliance=np.r_[hold["compliance"], np.full(len(fix), WAIST_COMPLIANCE)],
+                lift_only=np.r_[hold["lift_only"], np.zeros(len(fix), bool)])
+
+
+def _hold(n_waist: int, n_shoulder: int, shoulder_radius: float) -> dict:
+    """Per-pin compliance, bind radius and lift-only flags of n_waist waistband-like pins (stiff,
+    full hold) followed by n_shoulder shoulder-band pins (soft, lift-only)."""
+    return dict(compliance=np.r_[np.full(n_waist, WAIST_COMPLIANCE), np.full(n_shoulder, SHOULDER_COMPLIANCE)],
+                bind_radius=np.r_[np.full(n_waist, np.inf), np.full(n_shoulder, shoulder_radius)],
+                lift_only=np.r_[np.zeros(n_waist, bool), np.full(n_shoulder, SHOULDER_LIFT_ONLY)])
 
 
 def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, opts: ClothStageOptions,
