@@ -167,9 +167,8 @@ def summarise(rows: list, variants: list) -> dict:
                   # the facing rule: dressed the right way round or refused naming the facing
                   "turned_refused": int(sum(r.get("error") == "CharacterFacingError" for r in turned)),
                   "dressed_backwards": int(sum(r.get("facing_cos", 1) <= 0 for r in ok)),
-                  "unturned_refused": int(sum(r.get("error") == "CharacterFacingError"
-                                              for r, row in ((row[v], row) for row in rows if v in row)
-                                              if row["yaw_deg"] == 0)),
+                  "unturned_refused": int(sum(row[v].get("error") == "CharacterFacingError"
+                                              for row in rows if v in row and row["yaw_deg"] == 0)),
                   "median_clipping_faces": med("clipping_faces"), "median_poke_mm": med("poke_mm"),
                   "median_strain_mean": med("strain_mean"), "median_slid": med("slid"),
                   "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}

@@ -161,6 +161,14 @@ def _params(obj, which: str, n_joints: int, n_betas: int, n_verts: int):
     return pose, betas, transl, d, np.array(s)
 
 
+def _start_end(body, start, end) -> tuple:
+    """The validated (pose, betas, transl, displacement, scale) of the start and end fits."""
+    J = int(getattr(body, "J", 24))
+    B = int(getattr(body, "B", None) or np.asarray(body.shapedirs).shape[-1])
+    V = int(getattr(body, "V", None) or len(body.v_template))
+    return _params(start, "start", J, B, V), _params(end, "end", J, B, V)
+
+
 def make_transition(body, start, end, n_transition: int = 30, n_static: int = 10,
                     character_vertices=None, character_faces=None,
                     character_frames: int | None = None) -> BodySequence:
@@ -184,11 +192,8 @@ def make_transition(body, start, end, n_transition: int = 30, n_static: int = 10
     if int(n_static) < 0:
         raise OptionsError(f"n_static must be >= 0, got {n_static}")
     faces = np.asarray(body.faces, dtype=np.int64)
-    V = int(getattr(body, "V", None) or len(body.v_template))
-    J = int(getattr(body, "J", 24))
-    B = int(getattr(body, "B", None) or np.asarray(body.shapedirs).shape[-1])
-    p0, b0, t0, _, _ = _params(start, "start", J, B, V)
-    p1, b1, t1, d1, s1 = _params(end, "end", J, B, V)
+    (p0, b0, t0, _, _), (p1, b1, t1, d1, s1) = _start_end(body, start, end)
+    V = len(d1)
     alpha = smoothstep(np.arange(n_transition) / (n_transition - 1))
     alpha = np.concatenate([alpha, np.ones(int(n_static))])
     verts = np.empty((len(alpha), V, 3))
@@ -227,11 +232,7 @@ def rigid_alignment(body, start: dict, end: dict) -> tuple[dict, RigidAlignment]
     start / end as for :func:`make_transition` (dicts of body-model parameters). The new start
     body is exactly the old one moved rigidly: the root rotation turns the whole body about its
     pelvis joint, and the translation moves that joint to where the end body has it."""
-    J = int(getattr(body, "J", 24))
-    B = int(getattr(body, "B", None) or np.asarray(body.shapedirs).shape[-1])
-    V = int(getattr(body, "V", None) or len(body.v_template))
-    p0, b0, t0, _, _ = _params(start, "start", J, B, V)
-    p1, b1, t1, d1, s1 = _params(end, "end", J, B, V)
+    (p0, b0, t0, _, _), (p1, b1, t1, d1, s1) = _start_end(body, start, end)
     c0 = np.asarray(body.forward(p0, b0, t0).joints[0], np.float64)
     c1 = np.asarray(body.forward(p1, b1, t1, d1, s1).joints[0], np.float64)
     R = (Rotation.from_rotvec(p1[0]) * Rotation.from_rotvec(p0[0]).inv()).as_matrix()

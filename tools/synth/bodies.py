@@ -450,8 +450,12 @@ def robotize(rm: RigMesh, rng, mode: str) -> RigMesh:
     """Replace every part by a rigid convex hull ('hull') or a fitted box / cylinder ('prim');
     parts are separate, interpenetrating components (like concatenated robot link meshes)."""
     J = rm.joints
-    pieces_v, pieces_f, pieces_w, pieces_c, pieces_p = [], [], [], [], []
-    off = 0
+    pieces = []   # _merge's (verts, faces, weights, canonical, part) of every rigid part
+
+    def add(v, f, j, ref):
+        """A rigid part on joint j, labelled from the reference points ref of its body part."""
+        pieces.append((v, np.asarray(f, np.int64), _rigid(len(v), j), _label_from(v, *ref)[0],
+                       np.full(len(v), j, np.uint8)))
     frames = _bone_frames(J, _PARENTS)
     for j in range(24):
         sel = rm.part == j
@@ -483,26 +487,14 @@ def robotize(rm: RigMesh, rng, mode: str) -> RigMesh:
                 m = trimesh.creation.box(ext)
                 m.vertices += 0.5 * (lo + hi)
             m.vertices = m.vertices @ Fr.T + J[j]
-        mv = np.asarray(m.vertices)
-        c, _, _ = _label_from(mv, pv, rm.canonical[sel], rm.part[sel])
-        pieces_v.append(mv)
-        pieces_f.append(np.asarray(m.faces, np.int64) + off)
-        pieces_w.append(_rigid(len(mv), j))
-        pieces_c.append(c)
-        pieces_p.append(np.full(len(mv), j, np.uint8))
-        off += len(mv)
+        ref = (pv, rm.canonical[sel], rm.part[sel])
+        add(np.asarray(m.vertices), m.faces, j, ref)
         if mode == "prim" and j in (4, 5, 18, 19) and rng.random() < 0.5:  # exposed joint balls
             s = trimesh.creation.icosphere(1, radius=0.7 * np.percentile(np.abs(loc[:, 1:]), 80))
-            sv = np.asarray(s.vertices) + J[j]
-            c, _, _ = _label_from(sv, pv, rm.canonical[sel], rm.part[sel])
-            pieces_v.append(sv)
-            pieces_f.append(np.asarray(s.faces, np.int64) + off)
-            pieces_w.append(_rigid(len(sv), j))
-            pieces_c.append(c)
-            pieces_p.append(np.full(len(sv), j, np.uint8))
-            off += len(sv)
-    return RigMesh(np.concatenate(pieces_v), np.concatenate(pieces_f), np.concatenate(pieces_w), J,
-                   np.concatenate(pieces_c), np.concatenate(pieces_p))
+            add(np.asarray(s.vertices) + J[j], s.faces, j, ref)
+    empty = RigMesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 24)), J,
+                    np.zeros((0, 3), rm.canonical.dtype), np.zeros(0, np.uint8))
+    return _merge(empty, pieces)
 
 
 _PARENTS = np.array([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21])

@@ -473,7 +473,8 @@ class ClothModel:
     the rest inputs (for the cache key); body: the BodySequence; garment: constraint sets and
     per-vertex parameters; w (N,) inverse masses with hard pins zeroed; free (N,) not pinned;
     pin_idx / pin_targets (T,K,3) or None; proxy_topo / char_topo the colliders; use_cc:
-    cloth-cloth contact on; dt frame time s; g (3,) gravity m/s^2; setup_s / sdf_s seconds.
+    cloth-cloth contact on; dt frame time s; g (3,) gravity m/s^2; setup_s / sdf_s seconds;
+    pin_compliance (K,) m/N and pin_lift (K,) bool or None: the pins' per-pin hold.
     The constraint sets keep per-substep multipliers: one model drives one state at a time.
     """
     opts: ClothOptions
@@ -497,6 +498,8 @@ class ClothModel:
     g: np.ndarray
     setup_s: float = 0.0
     sdf_s: float = 0.0
+    pin_compliance: np.ndarray | None = None
+    pin_lift: np.ndarray | None = None
 
 
 def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
@@ -534,7 +537,16 @@ def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     return ClothModel(opts, x0, faces_in, rest_in, rest_triangles, body_sequence, G, resize, w,
                       w > 0, hard, pins, pin_idx, pin_tg, proxy_topo, char_topo, use_cc,
                       1.0 / opts.fps, np.asarray(opts.gravity, dtype=np.float64),
-                      time.perf_counter() - t_start, tm_sdf)
+                      time.perf_counter() - t_start, tm_sdf, *_pin_hold(pins, pin_idx))
+
+
+def _pin_hold(pins: Pins | None, pin_idx):
+    """(per-pin compliance (K,), lift-only mask (K,) or None when no pin is lift-only)."""
+    if pin_idx is None:
+        return None, None
+    lift = np.broadcast_to(np.asarray(pins.lift_only, bool), pin_idx.shape).copy()
+    return np.broadcast_to(np.asarray(pins.compliance, np.float64), pin_idx.shape).copy(), \
+        (lift if lift.any() else None)
 
 
 def _colliders(seq: BodySequence, opts: ClothOptions):

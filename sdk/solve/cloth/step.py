@@ -248,15 +248,16 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
         if do_bend:
             G.bend.project(xp, hb2)
         if fr.pins_on and not model.hard:
-            a = np.asarray(model.pins.compliance, np.float64) / h2
             wp = model.w[pin_idx]
-            gain = wp / (wp + a + _EPS)
+            gain = wp / (wp + model.pin_compliance / h2 + _EPS)
             if state.pin_gain is not None:
                 gain = gain * state.pin_gain
             d = tgt - xp[pin_idx]
-            lift = np.broadcast_to(np.asarray(model.pins.lift_only, bool), gain.shape)
-            if lift.any():
-                d[lift] = np.c_[np.zeros(lift.sum()), np.maximum(d[lift, 1], 0.0), np.zeros(lift.sum())]
+            lift = model.pin_lift
+            if lift is not None:       # pull up only: no sideways or downward correction
+                d[lift, 0] = 0.0
+                d[lift, 2] = 0.0
+                np.maximum(d[:, 1], np.where(lift, 0.0, -np.inf), out=d[:, 1])
             xp[pin_idx] += d * gain[:, None]
     state.projections += o.iterations * (o.stretch_iterations * len(G.stretch.edges)
                                          + do_bend * len(G.bend.stencils))
