@@ -37,7 +37,7 @@ from .constraints import BendSet, StretchSet, dihedral_and_gradients
 from .materials import Material, resolve_material
 from .sdf import VoxelSDF
 from .step import STAT_NAMES, ClothState, init_state, step_frame
-from .topology import (bending_stencils, face_areas, face_pieces,
+from .topology import (bending_stencils, closed_surface, face_areas, face_pieces,
                        nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
                        vertex_from_faces)
 
@@ -110,7 +110,8 @@ class ClothOptions:
       candidate count tests all of them every substep (slower, same result).
     character_sdf_voxel: voxel size of the signed-distance field that decides inside/outside
       for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
-      normals instead.
+      normals instead.  A character that is one closed, consistently wound surface gets no
+      field either way (:func:`needs_sdf`); ``info["character_inside_test"]`` says which.
     keep_frames: store every frame's positions (float32) in the result.
     settle_speed: m/s; a static frame (the body does not move) stops its substeps once no
       vertex moved faster than this over a substep (push-outs and pin pulls included), but
@@ -456,12 +457,22 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
 
 
 # ----------------------------------------------------------------------------- simulate
-def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_voxel) -> VoxelSDF:
+def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_voxel) -> VoxelSDF | None:
     """The signed-distance grid :func:`simulate` builds for a character mesh (same face
     cleaning), for callers that dress several garments on one character
-    (``BodySequence.character_sdf``)."""
+    (``BodySequence.character_sdf``); None when the mesh needs none (:func:`needs_sdf`)."""
     topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
+    if not needs_sdf(vertices, topo):
+        return None
     return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, voxel)
+
+
+def needs_sdf(vertices, topo: SurfaceTopology) -> bool:
+    """Whether a character collider needs the voxel field to tell inside from outside: unless
+    its cleaned triangles are one closed, consistently wound surface (then the pseudo-normal
+    sign is exact, and on the demo character the field's drape was no better: mean strain
+    2.9 vs 3.2 %, clipping faces 0.76 vs 0.85 %, the same interpenetration), it does."""
+    return bool(topo.two_sided.any()) or not closed_surface(np.asarray(vertices, np.float64), topo.faces)
 
 
 @dataclass
@@ -561,7 +572,7 @@ def _colliders(seq: BodySequence, opts: ClothOptions):
         if (prebuilt is not None and opts.character_sdf_voxel > 0
                 and abs(prebuilt.h - opts.character_sdf_voxel) < 1e-9):
             char_topo.sdf = prebuilt
-        elif opts.character_sdf_voxel > 0:
+        elif opts.character_sdf_voxel > 0 and needs_sdf(seq.character_vertices, char_topo):
             ts = time.perf_counter()
             char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces,
                                      opts.character_sdf_voxel)
@@ -623,6 +634,8 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                 body_duplicate_faces_removed=int(model.proxy_topo.n_duplicates_removed),
                 character_duplicate_faces_removed=(int(model.char_topo.n_duplicates_removed)
                                                    if model.char_topo is not None else 0),
+                character_inside_test=(None if model.char_topo is None else
+                                       "voxel_sdf" if model.char_topo.sdf is not None else "face_normals"),
                 options=opts.to_dict(),
                 inputs=dict(garment=_digest(model.x0, model.faces),
                             rest=_digest(model.rest, model.rest_triangles),

@@ -94,6 +94,28 @@ def face_areas(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(c, axis=1)
 
 
+def closed_surface(v: np.ndarray, faces: np.ndarray) -> bool:
+    """True when the triangles are one connected surface, closed and consistently wound (every
+    directed edge appears once and its reverse once), enclosing a positive volume.
+
+    On such a surface the sign of ``dot(p - closest, pseudo-normal)`` is the inside test, so a
+    collider needs no voxel field.  Vertices split at UV seams leave edges unpaired: such a
+    mesh counts as open (the conservative answer).  v (V,3) m, faces (F,3) int.
+    """
+    if len(faces) < 4:
+        return False
+    he = np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)
+    n = int(faces.max()) + 1
+    fwd = he[:, 0] * n + he[:, 1]
+    rev = he[:, 1] * n + he[:, 0]
+    if len(np.unique(fwd)) != len(fwd) or not np.array_equal(np.sort(fwd), np.sort(rev)):
+        return False
+    if len(np.unique(face_pieces(faces, n))) != 1:
+        return False
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c))) > 0.0
+
+
 def face_pieces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Piece id per face = connected component of the face graph through shared vertices."""
     F = len(faces)

@@ -1,0 +1,52 @@
+"""Which inside test the cloth solver uses for the real character: the voxel field only when
+the character's triangles cannot decide by themselves (sdk.solve.cloth.needs_sdf)."""
+import numpy as np
+import trimesh
+
+from sdk.solve.cloth import needs_sdf
+from sdk.solve.cloth.collider import SurfaceTopology
+from sdk.solve.cloth.topology import closed_surface
+from sdk.stages import CharacterSDF
+from sdk.mesh import Mesh
+
+
+def _sphere():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.2)
+    return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+
+def test_closed_consistent_surface_needs_no_field():
+    v, f = _sphere()
+    assert closed_surface(v, f)
+    assert not needs_sdf(v, SurfaceTopology(f, v, 0.02))
+
+
+def test_open_inverted_split_two_sided_and_two_part_surfaces_need_the_field():
+    v, f = _sphere()
+    cases = {
+        "open (one face missing)": (v, f[1:]),
+        "inside out": (v, f[:, ::-1]),
+        "one face flipped": (v, np.concatenate([f[:1, ::-1], f[1:]])),
+        "two separate closed parts": (np.concatenate([v, v + 1.0]), np.concatenate([f, f + len(v)])),
+        "two-sided sheet (a face duplicated with the other winding)": (v, np.concatenate([f, f[:1, ::-1]])),
+    }
+    # a UV seam: one vertex duplicated, its faces re-pointed on one side
+    vs = np.concatenate([v, v[:1]])
+    fs = f.copy()
+    rows = np.nonzero((fs == 0).any(1))[0][:2]
+    fs[rows] = np.where(fs[rows] == 0, len(v), fs[rows])
+    cases["vertex split at a seam"] = (vs, fs)
+    for name, (vv, ff) in cases.items():
+        assert needs_sdf(vv, SurfaceTopology(ff, vv, 0.02)), name
+
+
+def test_character_sdf_stage_keeps_no_grid_for_a_closed_character_and_one_for_an_open_one():
+    v, f = _sphere()
+    closed = CharacterSDF.build(Mesh(v, f), 0.01)
+    assert closed.phi is None and closed.grid() is None
+    opened = CharacterSDF.build(Mesh(v, f[1:]), 0.01)
+    g = opened.grid()
+    assert g is not None and g.phi.ndim == 3
+    # the field says inside at the centre, outside beyond the radius
+    phi, _ = g.sample(np.array([[0.0, 0.0, 0.0], [0.0, 0.3, 0.0]]))
+    assert phi[0] < -0.1 and phi[1] > 0.05
