@@ -227,6 +227,25 @@ class StageCache:
         self.progress.stage(stage, "done", self.log.timings_s[stage])
         return res
 
+    def derived(self, name: str, key: str, cls, fn):
+        """A value derived from stage results (the drape's metrics), stored and verified like a
+        stage's result but not a stage: it is not logged, reported or counted.  ``key`` must be
+        derived from the keys of the stages it reads."""
+        if (name, key) in self.memory:
+            return self.memory[(name, key)]
+        if self.dir:
+            p = result_path(self.dir, name, key)
+            if os.path.exists(p):
+                res, _ = self._load(p, name, key, cls)
+                if res is not None:
+                    self.memory[(name, key)] = res
+                    return res
+        res = fn()
+        self.memory[(name, key)] = res
+        if self.dir:
+            self._store(res, name, key)
+        return res
+
     @staticmethod
     def _load(p: str, stage: str, key: str, cls):
         """(result, None) for a verified entry, else (None, why it was not used)."""

@@ -319,8 +319,8 @@ def _fmt_metric(key: str, v) -> tuple[str, str]:
         return f"{key[:-15]}: p95 |strain|", f"{100 * v:.2f} %"
     if key == "character_fit_chamfer":
         return "character fit Chamfer / height^2", f"{v:.2e}"
-    if key == "proxy_outside_garment":
-        return "proxy outside the garment", f"{100 * v:.2f} %"
+    if key == "proxy_outside_garment":   # a count of covered proxy vertices (garment fit), not a share
+        return "proxy vertices outside the garment (fit)", str(int(v))
     if key.endswith("_mm"):
         return key[:-3].replace("_", " "), f"{v:.1f} mm"
     return key.replace("_", " "), f"{v:.4g}" if isinstance(v, float) else str(v)

@@ -166,13 +166,19 @@ class SurfaceIndex:
                 bary[:, rows].T)
 
 
-def _solid_angles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Signed solid angle of triangles (a,b,c) seen from p (van Oosterom & Strackee), pairwise."""
-    A, B, C = a - p, b - p, c - p
-    la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (A, B, C))
-    num = np.einsum("...i,...i->...", A, np.cross(B, C))
-    den = la * lb * lc + np.einsum("...i,...i->...", A, B) * lc + \
-        np.einsum("...i,...i->...", B, C) * la + np.einsum("...i,...i->...", C, A) * lb
+def _solid_angles(PT: np.ndarray, TT: np.ndarray) -> np.ndarray:
+    """Signed solid angle of triangles seen from points (van Oosterom & Strackee), pairwise, on
+    component-major arrays (row arithmetic is ~3x faster in NumPy than (M,3) einsum/cross):
+    PT (3,M) points, TT (9,M) triangle corners a, b, c as x, y, z rows."""
+    Ax, Ay, Az = TT[0] - PT[0], TT[1] - PT[1], TT[2] - PT[2]
+    Bx, By, Bz = TT[3] - PT[0], TT[4] - PT[1], TT[5] - PT[2]
+    Cx, Cy, Cz = TT[6] - PT[0], TT[7] - PT[1], TT[8] - PT[2]
+    la = np.sqrt(Ax * Ax + Ay * Ay + Az * Az)
+    lb = np.sqrt(Bx * Bx + By * By + Bz * Bz)
+    lc = np.sqrt(Cx * Cx + Cy * Cy + Cz * Cz)
+    num = Ax * (By * Cz - Bz * Cy) + Ay * (Bz * Cx - Bx * Cz) + Az * (Bx * Cy - By * Cx)
+    den = (la * lb * lc + (Ax * Bx + Ay * By + Az * Bz) * lc + (Bx * Cx + By * Cy + Bz * Cz) * la
+           + (Cx * Ax + Cy * Ay + Cz * Az) * lb)
     return 2.0 * np.arctan2(num, den)
 
 
@@ -247,15 +253,19 @@ class WindingIndex:
         """Winding number per point (M,): ~1 inside a closed outward-wound surface, ~0 outside."""
         P = np.asarray(points, dtype=np.float64)
         out = np.zeros(len(P))
-        tri = self.vertices[self.faces[self.order]]
+        PT = np.ascontiguousarray(P.T)
+        # sorted faces' corners, component-major (9,F): one gather per leaf batch
+        TT = np.ascontiguousarray(self.vertices[self.faces[self.order]].reshape(-1, 9).T)
         pm = np.arange(len(P))
         nd = np.zeros(len(P), dtype=np.int64)
+        CT, DT = np.ascontiguousarray(self.centre.T), np.ascontiguousarray(self.dipole.T)
         while len(pm):
-            d = P[pm] - self.centre[nd]
-            r = np.linalg.norm(d, axis=1)
+            d = [PT[k][pm] - CT[k][nd] for k in range(3)]
+            r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             far = r > self.beta * self.radius[nd]
             if far.any():
-                w = -np.einsum("ij,ij->i", d[far], self.dipole[nd[far]]) / r[far] ** 3
+                nf, rf = nd[far], r[far]
+                w = -(d[0][far] * DT[0][nf] + d[1][far] * DT[1][nf] + d[2][far] * DT[2][nf]) / (rf * rf * rf)
                 out += np.bincount(pm[far], weights=w, minlength=len(P)) / (4 * np.pi)
             leaf = ~far & (self.child[nd, 0] < 0)
             if leaf.any():
@@ -271,8 +281,7 @@ class WindingIndex:
                     rp = np.repeat(lp[lo:hi], c)
                     # face positions start[ln] .. stop[ln] for each pair, flattened
                     off = np.repeat(self.start[ln[lo:hi]] - np.r_[0, np.cumsum(c)[:-1]], c) + np.arange(c.sum())
-                    t = tri[off]
-                    om = _solid_angles(P[rp], t[:, 0], t[:, 1], t[:, 2])
+                    om = _solid_angles(np.take(PT, rp, axis=1), np.take(TT, off, axis=1))
                     out += np.bincount(rp, weights=om, minlength=len(P)) / (4 * np.pi)
             inner = ~far & ~leaf
             pm = np.repeat(pm[inner], 2)

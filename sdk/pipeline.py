@@ -145,7 +145,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     """
     from . import graph
     from .progress import as_progress
-    from .stages import CharacterColliders, Outfit, dressing_metrics, outfit_user_pins
+    from .results import hash_arrays
+    from .stages import METRICS_VERSION, CharacterColliders, DrapeMetrics, Outfit, dressing_metrics, outfit_user_pins
 
     opts = options.validate()
     if opts.correspondence == "auto":
@@ -182,8 +183,12 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     verts = outfit.split(cloth.vertices)
     # the character's inside tester is shared by the metrics of every garment dressed on it
     colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(character))
-    metrics = dressing_metrics(verts, outfit.garments, character, colliders, res["garment_fit"], res["character_fit"],
-                               body, gcorr)
+    # the metrics (seconds of inside tests on a 6k-vertex garment) are a pure function of the
+    # drape, the fits and the character: cached under a key derived from those stages' keys
+    mkey = hash_arrays("metrics", METRICS_VERSION, __version__,
+                       [runner.keys[k] for k in (last, "garment_corr", "garment_fit", "character_fit")])
+    metrics = dict(cache.derived("metrics", mkey, DrapeMetrics, lambda: DrapeMetrics(dressing_metrics(
+        verts, outfit.garments, character, colliders, res["garment_fit"], res["character_fit"], body, gcorr))).values)
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
     return DressResult(garments=list(garments), vertices=verts, character=character, log=log, metrics=metrics,

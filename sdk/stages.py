@@ -427,6 +427,17 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
     return res
 
 
+#: bump when dressing_metrics changes what it measures (cached metrics are keyed by it)
+METRICS_VERSION = 1
+
+
+@dataclass
+class DrapeMetrics:
+    """The cached :func:`dressing_metrics` of one drape (values: name -> number or None)."""
+
+    values: dict
+
+
 def dressing_metrics(verts: list, garments, character, colliders: CharacterColliders | None = None,
                      gfit: ProxyFit | None = None, cfit: ProxyDFit | None = None, body=None,
                      gcorr: GarmentCorrespondence | None = None) -> dict:

@@ -81,11 +81,19 @@ def test_rigged_glb_uses_the_character_skeleton(run):
     assert json.load(open(outputs["manifest"]))["rig"]["unskin_residual_max_m"] < 1e-5
 
 
-def test_warm_run_hits_every_stage(run):
+def test_warm_run_hits_every_stage(run, monkeypatch):
     res, _, opts = run
+    import sdk.stages
+
+    def recompute(*a, **k):
+        raise AssertionError("metrics of a cached drape were recomputed")
+
+    monkeypatch.setattr(sdk.stages, "dressing_metrics", recompute)
     again = sdk.dress(DEMO_GARMENT, DEMO_CHARACTER, opts)
     assert all(v == "hit" for k, v in again.log.cache.items())
     np.testing.assert_allclose(again.vertices[0], res.vertices[0])
+    # the metrics came from the cache, equal to the cold run's
+    assert again.metrics == res.metrics
 
 
 def test_cli_dress_json_is_a_valid_result(run, tmp_path, capsys):
