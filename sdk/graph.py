@@ -135,7 +135,6 @@ def _cloth_options(inp) -> st.ClothStageOptions:
 
 
 def _cloth_constants() -> dict:
-    from .solve.cloth.rest import SLIVER_FACTOR
     from .solve import sewing, waistband
 
     return {"quality": st.QUALITY, "sew_frames": sewing.SEW_FRAMES,
@@ -143,7 +142,7 @@ def _cloth_constants() -> dict:
             "waist_compliance": waistband.WAIST_COMPLIANCE,
             "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
             "shoulder_bind": waistband.SHOULDER_BIND,
-            "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "shoulder_lift_only": waistband.SHOULDER_LIFT_ONLY, "sliver_factor": SLIVER_FACTOR}
+            "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "shoulder_lift_only": waistband.SHOULDER_LIFT_ONLY, **_box_constants()}
 
 
 def _materials_files(opts):
@@ -196,9 +195,9 @@ def _humanoid_constants() -> dict:
 
 
 def _box_constants() -> dict:
-    from .solve.cloth.rest import SLIVER_FACTOR
+    from .solve.cloth.rest import BRIDGE_MIN_PIECE_SHARE, SLIVER_FACTOR
 
-    return {"sliver_factor": SLIVER_FACTOR}
+    return {"sliver_factor": SLIVER_FACTOR, "bridge_min_piece_share": BRIDGE_MIN_PIECE_SHARE}
 
 
 def _upright_constants() -> dict:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SLIVER_FACTOR = 12.0  # seam bridges of box meshes are ~23x the median edge; garment slivers < 10x
+BRIDGE_MIN_PIECE_SHARE = 0.01  # a panel the bridges join holds at least this share of the faces
 
 
 @dataclass
@@ -33,7 +34,11 @@ def repair_box_mesh_rest(vertices: np.ndarray, faces: np.ndarray, factor: float 
     vertices (N,3) m, faces (F,3). A face edge longer than ``factor`` × the median edge length
     gets the median of its face's other (short) edges, or the global median if none. Repair
     happens only when at least ``min_share`` of the face edges are slivers (a few long edges
-    in an irregular triangulation are left alone).
+    in an irregular triangulation are left alone) and they bridge panels: without the faces
+    that hold them the garment falls apart into more pieces of at least
+    ``BRIDGE_MIN_PIECE_SHARE`` of its faces.  (A flared skirt's coarse hem triangles reach 15x
+    the median edge, 0.24 % of its edges, but removing them leaves one piece; every box mesh
+    of the realistic corpus and GarmentCode's samples split into 2-3 panels.)
     """
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
@@ -41,7 +46,7 @@ def repair_box_mesh_rest(vertices: np.ndarray, faces: np.ndarray, factor: float 
     L = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
     med = float(np.median(L))
     long_ = L > factor * med
-    if long_.mean() < min_share:
+    if long_.mean() < min_share or not _bridges_panels(F, long_.any(axis=1), len(V)):
         return RestRepair(None, int(long_.sum()), med)
     short = np.where(long_, np.nan, L)
     allnan = np.isnan(short).all(axis=1)
@@ -64,3 +69,16 @@ def repair_box_mesh_rest(vertices: np.ndarray, faces: np.ndarray, factor: float 
     rt[:, 2, 0] = x2
     rt[:, 2, 1] = y2
     return RestRepair(rt, int(long_.sum()), med)
+
+
+def _bridges_panels(faces: np.ndarray, long_faces: np.ndarray, n_vertices: int) -> bool:
+    """Whether removing ``long_faces`` (F,) bool splits the garment into more sizeable pieces."""
+    from .topology import face_pieces
+
+    def sizeable(f):
+        if len(f) == 0:
+            return 0
+        _, count = np.unique(face_pieces(f, n_vertices), return_counts=True)
+        return int(np.sum(count >= BRIDGE_MIN_PIECE_SHARE * len(faces)))
+
+    return sizeable(faces[~long_faces]) > sizeable(faces)
