@@ -377,19 +377,27 @@ class VoxelInside:
 
 @dataclass
 class InsideTester:
-    """The SDK's inside test: generalized winding number OR the voxel test.
+    """The SDK's inside test: generalized winding number, OR the voxel test for meshes that are
+    not one closed, consistently wound surface.
 
     The winding number is exact for closed, consistently wound bodies (the proxy, most game
     characters); the voxel test covers what the winding number cannot see (open shells,
-    inconsistent winding, two-sided sheets: robots and kitbashed characters).
+    inconsistent winding, two-sided sheets: robots and kitbashed characters).  On a closed
+    body the voxel test only adds errors: its axis-ray enclosure rule calls the gap under an
+    arm solid (on the demo character 883 of its vertices pushed 1 cm out along their normals
+    were "inside" by voxels, 562 by the winding number), so there it is left out (voxels None).
     """
 
     winding: WindingIndex
-    voxels: VoxelInside
+    voxels: VoxelInside | None
 
     @classmethod
     def build(cls, vertices, faces) -> "InsideTester":
-        return cls(WindingIndex.build(vertices, faces), VoxelInside.build(vertices, faces))
+        from .solve.cloth.topology import closed_surface
+
+        V, F = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+        return cls(WindingIndex.build(V, F), None if closed_surface(V, F) else VoxelInside.build(V, F))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        return (self.winding(points) > 0.5) | self.voxels(points)
+        inside = self.winding(points) > 0.5
+        return inside if self.voxels is None else inside | self.voxels(points)

@@ -428,7 +428,7 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
 
 
 #: bump when dressing_metrics changes what it measures (cached metrics are keyed by it)
-METRICS_VERSION = 1
+METRICS_VERSION = 2
 
 
 @dataclass

@@ -50,3 +50,23 @@ def test_character_sdf_stage_keeps_no_grid_for_a_closed_character_and_one_for_an
     # the field says inside at the centre, outside beyond the radius
     phi, _ = g.sample(np.array([[0.0, 0.0, 0.0], [0.0, 0.3, 0.0]]))
     assert phi[0] < -0.1 and phi[1] > 0.05
+
+
+def test_metrics_inside_tester_uses_the_winding_number_alone_on_a_closed_character():
+    from sdk.demo import DEMO_CHARACTER
+    from sdk.geometry import InsideTester, VoxelInside
+    from sdk.io import load_character
+    from sdk.mesh import vertex_normals
+
+    c = load_character(DEMO_CHARACTER)
+    t = InsideTester.build(c.vertices, c.faces)
+    assert t.voxels is None
+    # points 1 cm outside the skin along its normals: the voxel test's axis-ray enclosure
+    # calls some of them (under the arms) solid; the winding number, exact here, does not
+    P = c.vertices + 0.01 * vertex_normals(c.vertices, c.faces)
+    voxel_only = VoxelInside.build(c.vertices, c.faces)(P) & ~(t.winding(P) > 0.5)
+    assert voxel_only.sum() > 50
+    assert not t(P[voxel_only]).any()
+    # an open mesh keeps the voxel test
+    v, f = _sphere()
+    assert InsideTester.build(v, f[1:]).voxels is not None
