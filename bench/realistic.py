@@ -18,7 +18,9 @@ success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, 
 5 %, slid <= 0.05, facing right.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. nice .venv/bin/python bench/realistic.py [--only d_tshirt,gr3]
-        [--jobs 2] [--variants ours,nearest,start] [--quick] [--generate-only]
+        [--jobs 2] [--variants ours,nearest,start] [--quick] [--generate-only] [--rejudge]
+--rejudge re-measures every stored drape with this tree's judge (no dressing; `judged_by` in the
+JSON names the commit), so a change of the metrics never leaves variants measured by different code.
 Generated meshes are cached under bench/realistic_corpus/cache/ (ignored by git); outputs go to
 out/realistic/<variant>/<pair>/. Results merge into bench/results/realistic.json (rows of pairs
 not run keep their last values), plus the contact sheets bench/results/realistic_sheet.png (ours) and realistic_sheet_start.png.
@@ -231,10 +233,11 @@ def sheet_path(out: str, variant: str) -> Path:
 def write_results(path: str, new: list, full: bool):
     """Merge ``new`` rows into the results file (other pairs keep their last rows; a variant
     not run keeps its last result) and rewrite the summary; returns (rows, variants)."""
-    old = {}
+    old, prev = {}, {}
     if os.path.exists(path):
         with open(path) as f:
-            old = {r["pair"]: r for r in json.load(f).get("pairs", [])}
+            prev = json.load(f)
+        old = {r["pair"]: r for r in prev.get("pairs", [])}
     for r in new:
         old[r["pair"]] = {**old.get(r["pair"], {}), **r}
     order = [p.name for p in PAIRS]
@@ -242,6 +245,9 @@ def write_results(path: str, new: list, full: bool):
     variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
     doc = dict(corpus_pairs=len(PAIRS), quality="product defaults (standard, 30+10 frames)" if full else "draft, 20+8 frames (--quick)", limits=LIMITS,
                start_commit=START_COMMIT, summary=summarise(rows, variants), pairs=rows)
+    for k in ("ours_rerun_note", "judged_by"):       # provenance notes survive a merge
+        if k in prev:
+            doc[k] = prev[k]
     bad = bad_summary_fields(doc["summary"])
     if bad:   # never replace a good result by a broken one (raised into main: exit non-zero)
         raise RuntimeError(f"realistic: summary not finite or empty at {', '.join(bad[:10])}; not writing {path}")
@@ -251,6 +257,47 @@ def write_results(path: str, new: list, full: bool):
         json.dump(doc, f, indent=1, default=float)
     os.replace(tmp, path)
     return rows, variants
+
+
+def rejudge(path: str, pairs: list, body) -> int:
+    """Re-measure the stored drapes of ``pairs`` in ``path`` with this tree's judge."""
+    from sdk.geometry import InsideTester
+    from sdk.io import load_character
+
+    if not os.path.exists(path):
+        print(f"--rejudge: no results at {path}", file=sys.stderr)
+        return 2
+    with open(path) as f:
+        stored = {r["pair"]: r for r in json.load(f)["pairs"]}
+    new = []
+    for p in pairs:
+        row = stored.get(p.name)
+        if row is None:
+            continue
+        meta = materialise(p, body, str(ROOT.parent), str(CACHE))
+        ch = load_character(meta["character_obj"])
+        tester = InsideTester.build(ch.vertices, ch.faces)
+        for v in ("ours", "nearest", "start"):
+            r = row.get(v)
+            if r and r.get("ok"):
+                if not os.path.exists(r["obj"]):
+                    raise SystemExit(f"--rejudge: {p.name} {v}: its drape {r['obj']} is gone; dress it again")
+                r.update(judge(meta, r["obj"], tester, None))
+                r["success"] = success(r)
+        new.append(row)
+        print(json.dumps({"pair": p.name, **{v: row[v]["success"] for v in ("ours", "nearest", "start") if v in row}}),
+              flush=True)
+    rows, variants = write_results(path, new, True)
+    with open(path) as f:
+        doc = json.load(f)
+    doc["judged_by"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                      text=True).stdout.strip() or "unknown"
+    with open(path + ".tmp", "w") as f:
+        json.dump(doc, f, indent=1, default=float)
+    os.replace(path + ".tmp", path)
+    print_table(rows, variants)
+    print("\nsummary:", json.dumps(summarise(rows, variants), indent=1))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -264,6 +311,9 @@ def main(argv=None) -> int:
     ap.add_argument("--generate-only", action="store_true", help="build the corpus and stop")
     ap.add_argument("--skip-done", action="store_true", help="skip pair x variant already dressed in --out")
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--rejudge", action="store_true",
+                    help="re-measure every stored drape (its OBJ) with this tree's metrics, no dressing "
+                         "(after a change of the judge, so every variant is measured by the same code)")
     a = ap.parse_args(argv)
     from sdk.body import load_default_body
 
@@ -275,6 +325,8 @@ def main(argv=None) -> int:
     if not pairs:
         print(f"no pair matches --only {a.only!r}", file=sys.stderr)
         return 2
+    if a.rejudge:
+        return rejudge(a.out, pairs, body)
     if a.generate_only:   # any failure here is fatal: the bench never runs on a partial corpus silently
         for p in pairs:
             materialise(p, body, str(ROOT.parent), str(CACHE))
