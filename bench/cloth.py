@@ -27,7 +27,8 @@ Sections (all in one run, one core):
             previous version of the solver (``--old-rev``, extracted with ``git archive`` and
             run in a subprocess) and by this one, interleaved, plus plain PBD; quality of both
             measured by the same code.  Exits non-zero when the new solver is more than 10 %
-            worse than the old one on mean / p95 strain, interpenetration or clipping faces.
+            worse than the old one on mean / p95 strain, interpenetration or clipping faces
+            (resize scenes: their mean over the captured size and RESIZE_PERTURB sizes).
 
 Times: wall (perf_counter) and CPU (process_time) seconds; on a shared machine CPU is the
 number to compare.
@@ -399,6 +400,8 @@ SCENE_PAIRS = ("demo", "shorts_gr3", "shirt_gr2")
 REGRESSION = 0.10          # fail when new is this much worse than old (relative) ...
 FLOOR = dict(mean_abs_strain=2e-4, p95_abs_strain=1e-3, interpenetration=5e-4, clipping_faces=5e-4)
                            # ... and worse by more than this (absolute: noise-level differences)
+RESIZE_PERTURB = (1.03, 1.07, 1.10)   # resize scenes are also judged at these sizes: a re-settle
+                           # is chaotic at the level of a few faces, so one size alone is noise
 
 
 def run_scene(tree: Path, scene: Path, overrides: dict | None = None) -> dict:
@@ -483,9 +486,18 @@ def bench_scenes(folder: Path, old_rev: str, quick: bool) -> dict:
                           **({"timings": r["timings"], "projections_per_s": r["projections_per_s"]}
                              if "timings" in r else {}))
         row["speedup_cpu"] = row["old"]["cpu_s"] / row["new"]["cpu_s"]
+        judged = {k: [row[k]] for k in ("old", "new")}
+        if scene.stem.endswith("_resize") and not quick:
+            for f in RESIZE_PERTURB:
+                for k, tree in (("old", old), ("new", ROOT)):
+                    judged[k].append(scene_quality(scene, run_scene(tree, scene, {"resize": f})["vertices"]))
+            row["mean_over_sizes"] = {k: {m: float(np.mean([q[m] for q in qs])) for m in FLOOR}
+                                      for k, qs in judged.items()}
+            row["sizes"] = [None, *RESIZE_PERTURB]
+        ref = row.get("mean_over_sizes", row)
         for mname, floor in FLOOR.items():
             if mname in row["new"]:
-                a, b = row["old"][mname], row["new"][mname]
+                a, b = ref["old"][mname], ref["new"][mname]
                 if b > a * (1 + REGRESSION) and b - a > floor:
                     failures.append(f"{scene.stem}: {mname} {a:.4g} -> {b:.4g}")
         rows[scene.stem] = row
@@ -503,6 +515,10 @@ def print_scenes(res: dict) -> None:
                   f"{r['p95_abs_strain']:7.3f} {r['interpenetration']:9.4f} "
                   f"{r['clipping_faces']:7.4f}")
         print(f"{name:20s} speed-up old/new {row['speedup_cpu']:.2f}x")
+        for k, m in row.get("mean_over_sizes", {}).items():
+            print(f"{name:20s} {k:3s} mean over sizes {row['sizes'][1:]} and the captured one: "
+                  f"|strain| {m['mean_abs_strain']:.4f}  p95 {m['p95_abs_strain']:.3f}  "
+                  f"interpen {m['interpenetration']:.4f}  clip {m['clipping_faces']:.4f}")
     for f in res["regressions"]:
         print("REGRESSION:", f)
 

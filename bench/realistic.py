@@ -51,6 +51,7 @@ RESULTS = ROOT / "bench" / "results" / "realistic.json"
 START_COMMIT = "ac0a636"
 LIMITS = dict(clipping_faces=0.005, poke_mm=5.0, strain=0.05, slid=0.05)
 QUICK = ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
+FRAMES: list = []          # --frames N: transition frames for ours / nearest (a speed lever under test)
 
 
 def judge(meta: dict, out_obj: str, tester, sdk_metrics: dict | None = None) -> dict:
@@ -102,7 +103,8 @@ def dress(variant: str, meta: dict, start_tree: Path, full: bool) -> dict:
     tree = start_tree if variant == "start" else ROOT
     cmd = [sys.executable, "-m", "sdk.cli", "dress", meta["garment_obj"], meta["character_obj"], "-o", str(out),
            "--cache-dir", str(OUT / f"cache-{variant}"), "--json", "--quiet", "--format", "obj",
-           "--correspondence", "nearest" if variant == "nearest" else "auto"] + ([] if full else QUICK)
+           "--correspondence", "nearest" if variant == "nearest" else "auto"] + ([] if full else QUICK) \
+        + (["--frames", str(FRAMES[0])] if FRAMES and variant != "start" else [])
     env = dict(os.environ, PYTHONPATH=str(tree))
     t = time.perf_counter()
     r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
@@ -311,6 +313,9 @@ def main(argv=None) -> int:
     ap.add_argument("--generate-only", action="store_true", help="build the corpus and stop")
     ap.add_argument("--skip-done", action="store_true", help="skip pair x variant already dressed in --out")
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--frames", type=int, default=None,
+                    help="transition frames for ours / nearest instead of the product default (a lever under test; "
+                         "use its own --out)")
     ap.add_argument("--rejudge", action="store_true",
                     help="re-measure every stored drape (its OBJ) with this tree's metrics, no dressing "
                          "(after a change of the judge, so every variant is measured by the same code)")
@@ -327,6 +332,8 @@ def main(argv=None) -> int:
         return 2
     if a.rejudge:
         return rejudge(a.out, pairs, body)
+    if a.frames is not None:
+        FRAMES[:] = [a.frames]
     if a.generate_only:   # any failure here is fatal: the bench never runs on a partial corpus silently
         for p in pairs:
             materialise(p, body, str(ROOT.parent), str(CACHE))
