@@ -383,9 +383,10 @@ class InsideTester:
     The winding number is exact for closed, consistently wound bodies (the proxy, most game
     characters); the voxel test covers what the winding number cannot see (open shells,
     inconsistent winding, two-sided sheets: robots and kitbashed characters).  On a closed
-    body the voxel test only adds errors: its axis-ray enclosure rule calls the gap under an
-    arm solid (on the demo character 883 of its vertices pushed 1 cm out along their normals
-    were "inside" by voxels, 562 by the winding number), so there it is left out (voxels None).
+    body the voxel test only adds errors (cloth in the gap under the demo character's arms,
+    winding number -0.03, was "inside" by voxels; of its vertices pushed 1 cm out along their
+    normals 883 were "inside" by voxels, 562 by the winding number), so there it is left out
+    (voxels None).
     """
 
     winding: WindingIndex

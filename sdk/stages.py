@@ -100,13 +100,13 @@ class Outfit:
 @dataclass
 class CharacterSDF:
     """The cloth solver's signed-distance grid of a character (a cached stage: 2-6 s to build on
-    a 13-20k-vertex character, reused by every garment and every resize on it).
-    phi (X,Y,Z) float32 m (negative inside), origin (3,) m (centre of voxel 0), h m; phi and
-    origin are None for a character that is one closed, consistently wound surface, whose face
-    normals decide inside from outside (``sdk.solve.cloth.needs_sdf``)."""
+    a 13-20k-vertex character, reused by every garment and every resize on it; 0.3 s at twice
+    the voxel for a character that is one closed, consistently wound surface, whose own
+    triangles decide near the surface: ``sdk.solve.cloth.sdf_voxel``).
+    phi (X,Y,Z) float32 m (negative inside), origin (3,) m (centre of voxel 0), h m."""
 
-    phi: np.ndarray | None
-    origin: np.ndarray | None
+    phi: np.ndarray
+    origin: np.ndarray
     h: float
 
     @classmethod
@@ -114,15 +114,12 @@ class CharacterSDF:
         from .solve.cloth import character_sdf
 
         g = character_sdf(character.vertices, character.faces, voxel)
-        if g is None:
-            return cls(phi=None, origin=None, h=float(voxel))
         return cls(phi=g.phi, origin=g.origin, h=g.h)
 
     def grid(self):
-        """The solver's VoxelSDF, or None when the character needs none."""
         from .solve.cloth.sdf import VoxelSDF
 
-        return None if self.phi is None else VoxelSDF.from_grid(self.phi, self.origin, self.h)
+        return VoxelSDF.from_grid(self.phi, self.origin, self.h)
 
 
 @dataclass

@@ -1,6 +1,8 @@
-"""Which inside test the cloth solver uses for the real character: the voxel field only when
-the character's triangles cannot decide by themselves (sdk.solve.cloth.needs_sdf)."""
+"""Which inside test the cloth solver uses for the real character: the fine voxel field when
+the character's triangles cannot decide by themselves (sdk.solve.cloth.needs_sdf), a coarse one
+for points deep inside a closed character otherwise; and the metrics' InsideTester."""
 import numpy as np
+import pytest
 import trimesh
 
 from sdk.solve.cloth import needs_sdf
@@ -40,16 +42,16 @@ def test_open_inverted_split_two_sided_and_two_part_surfaces_need_the_field():
         assert needs_sdf(vv, SurfaceTopology(ff, vv, 0.02)), name
 
 
-def test_character_sdf_stage_keeps_no_grid_for_a_closed_character_and_one_for_an_open_one():
+def test_character_field_is_coarse_for_a_closed_character_and_fine_for_an_open_one():
+    from sdk.solve.cloth import CLOSED_FIELD_FACTOR
+
     v, f = _sphere()
-    closed = CharacterSDF.build(Mesh(v, f), 0.01)
-    assert closed.phi is None and closed.grid() is None
-    opened = CharacterSDF.build(Mesh(v, f[1:]), 0.01)
-    g = opened.grid()
-    assert g is not None and g.phi.ndim == 3
-    # the field says inside at the centre, outside beyond the radius
-    phi, _ = g.sample(np.array([[0.0, 0.0, 0.0], [0.0, 0.3, 0.0]]))
-    assert phi[0] < -0.1 and phi[1] > 0.05
+    for faces, h in ((f, 0.01 * CLOSED_FIELD_FACTOR), (f[1:], 0.01)):
+        g = CharacterSDF.build(Mesh(v, faces), 0.01).grid()
+        assert g.h == pytest.approx(h) and g.phi.ndim == 3
+        # the field says inside at the centre, outside beyond the radius
+        phi, _ = g.sample(np.array([[0.0, 0.0, 0.0], [0.0, 0.3, 0.0]]))
+        assert phi[0] < -0.1 and phi[1] > 0.05
 
 
 def test_metrics_inside_tester_uses_the_winding_number_alone_on_a_closed_character():
@@ -61,8 +63,8 @@ def test_metrics_inside_tester_uses_the_winding_number_alone_on_a_closed_charact
     c = load_character(DEMO_CHARACTER)
     t = InsideTester.build(c.vertices, c.faces)
     assert t.voxels is None
-    # points 1 cm outside the skin along its normals: the voxel test's axis-ray enclosure
-    # calls some of them (under the arms) solid; the winding number, exact here, does not
+    # points 1 cm outside the skin along its normals: the voxel test calls some of them inside
+    # where the winding number, exact on a closed surface, does not
     P = c.vertices + 0.01 * vertex_normals(c.vertices, c.faces)
     voxel_only = VoxelInside.build(c.vertices, c.faces)(P) & ~(t.winding(P) > 0.5)
     assert voxel_only.sum() > 50

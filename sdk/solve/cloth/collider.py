@@ -62,6 +62,7 @@ class SurfaceTopology:
         # optional voxel signed-distance field (sdf.VoxelSDF) deciding inside/outside for
         # meshes whose normals cannot (set by the solver for real character meshes)
         self.sdf = None
+        self.closed = False     # one closed, consistently wound surface (set by the solver)
 
     def _build_samples(self, v, spacing):
         tri = v[self.faces]

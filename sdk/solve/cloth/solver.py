@@ -110,8 +110,9 @@ class ClothOptions:
       candidate count tests all of them every substep (slower, same result).
     character_sdf_voxel: voxel size of the signed-distance field that decides inside/outside
       for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
-      normals instead.  A character that is one closed, consistently wound surface gets no
-      field either way (:func:`needs_sdf`); ``info["character_inside_test"]`` says which.
+      normals instead.  A character that is one closed, consistently wound surface gets a field
+      CLOSED_FIELD_FACTOR x coarser, used only deep inside (:func:`sdf_voxel`);
+      ``info["character_inside_test"]`` says which.
     keep_frames: store every frame's positions (float32) in the result.
     settle_speed: m/s; a static frame (the body does not move) stops its substeps once no
       vertex moved faster than this over a substep (push-outs and pin pulls included), but
@@ -457,21 +458,32 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
 
 
 # ----------------------------------------------------------------------------- simulate
-def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_voxel) -> VoxelSDF | None:
+#: a closed character's field only rescues points deep inside (near the surface its own
+#: triangles decide), so it is built this many times coarser than ``character_sdf_voxel``
+CLOSED_FIELD_FACTOR = 2.0
+
+
+def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_voxel) -> VoxelSDF:
     """The signed-distance grid :func:`simulate` builds for a character mesh (same face
     cleaning), for callers that dress several garments on one character
-    (``BodySequence.character_sdf``); None when the mesh needs none (:func:`needs_sdf`)."""
+    (``BodySequence.character_sdf``): see :func:`sdf_voxel`."""
     topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
-    if not needs_sdf(vertices, topo):
-        return None
-    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, voxel)
+    closed = not needs_sdf(vertices, topo)
+    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, sdf_voxel(closed, voxel))
+
+
+def sdf_voxel(closed: bool, voxel: float) -> float:
+    """Voxel size m of a character's field: ``voxel`` for one that needs the field to tell
+    inside from outside, CLOSED_FIELD_FACTOR x coarser for a closed one, whose field only
+    gives points deep inside their way out (near the surface, within 1.5 voxels, the
+    pseudo-normal sign decides either way)."""
+    return voxel * (CLOSED_FIELD_FACTOR if closed else 1.0)
 
 
 def needs_sdf(vertices, topo: SurfaceTopology) -> bool:
-    """Whether a character collider needs the voxel field to tell inside from outside: unless
-    its cleaned triangles are one closed, consistently wound surface (then the pseudo-normal
-    sign is exact, and on the demo character the field's drape was no better: mean strain
-    2.9 vs 3.2 %, clipping faces 0.76 vs 0.85 %, the same interpenetration), it does."""
+    """Whether a character collider needs the voxel field to tell inside from outside near its
+    surface: unless its cleaned triangles are one closed, consistently wound surface (then
+    the pseudo-normal sign is exact there; the field only rescues points deep inside), it does."""
     return bool(topo.two_sided.any()) or not closed_surface(np.asarray(vertices, np.float64), topo.faces)
 
 
@@ -569,14 +581,15 @@ def _colliders(seq: BodySequence, opts: ClothOptions):
         char_topo = SurfaceTopology(seq.character_faces, seq.character_vertices,
                                     opts.sample_spacing, "character")
         prebuilt = seq.character_sdf
-        if (prebuilt is not None and opts.character_sdf_voxel > 0
-                and abs(prebuilt.h - opts.character_sdf_voxel) < 1e-9):
+        closed = not needs_sdf(seq.character_vertices, char_topo)
+        h = sdf_voxel(closed, opts.character_sdf_voxel)
+        if prebuilt is not None and h > 0 and abs(prebuilt.h - h) < 1e-9:
             char_topo.sdf = prebuilt
-        elif opts.character_sdf_voxel > 0 and needs_sdf(seq.character_vertices, char_topo):
+        elif h > 0:
             ts = time.perf_counter()
-            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces,
-                                     opts.character_sdf_voxel)
+            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces, h)
             tm_sdf = time.perf_counter() - ts
+        char_topo.closed = closed
     return proxy_topo, char_topo, tm_sdf
 
 
@@ -614,6 +627,14 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     return finish(model, state, time.perf_counter() - t_start)
 
 
+def _inside_test_name(topo) -> str | None:
+    """How the solver told inside from outside on the real character (None: never used)."""
+    if topo is None:
+        return None
+    near = "face_normals" if topo.closed else "voxel_sdf"
+    return near + ("+deep_field" if topo.closed and topo.sdf is not None else "")
+
+
 def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -> ClothResult:
     """The :class:`ClothResult` of a state after its last frame (info: counts, hashes, the
     cache key)."""
@@ -634,8 +655,7 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                 body_duplicate_faces_removed=int(model.proxy_topo.n_duplicates_removed),
                 character_duplicate_faces_removed=(int(model.char_topo.n_duplicates_removed)
                                                    if model.char_topo is not None else 0),
-                character_inside_test=(None if model.char_topo is None else
-                                       "voxel_sdf" if model.char_topo.sdf is not None else "face_normals"),
+                character_inside_test=_inside_test_name(model.char_topo),
                 options=opts.to_dict(),
                 inputs=dict(garment=_digest(model.x0, model.faces),
                             rest=_digest(model.rest, model.rest_triangles),
