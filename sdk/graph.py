@@ -3,8 +3,8 @@
     outfit ────► garment_corr ──► garment_fit ───────────────┐
                       │                                       ├──► cloth ──► (cloth_resize)
     character ─► body_corr ─────► character_fit ─────────────┤
-          └────► character_sdf (lazy: only when frames collide with the character; no grid
-                   for a closed, consistently wound character, whose normals decide) ─┘
+          └────► character_sdf (lazy: only when frames collide with the character; coarse
+                   for a closed, consistently wound character, whose triangles decide) ─┘
 
 A :class:`Stage` is a value: its name, version, scope ("garment" stages run once per outfit,
 "character" stages once per character, "pair" stages once per outfit × character), the stages
@@ -231,16 +231,16 @@ CHARACTER_FIT = Stage(
                                               inp.body, o),
     options=lambda inp: st.CharacterFitStageOptions(), reads=_character_mesh, constants=_humanoid_constants)
 CHARACTER_SDF = Stage(
-    "character_sdf", 2, "character", (), st.CharacterSDF,
+    "character_sdf", 3, "character", (), st.CharacterSDF,
     run=lambda inp, deps, o: st.CharacterSDF.build(inp.character, o.voxel),
     options=lambda inp: st.SDFStageOptions(), reads=_character_mesh, reads_body=False, lazy=True)
 CLOTH = Stage(
-    "cloth", 3, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth", 4, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp),
     files=_materials_files, constants=_cloth_constants)
 CLOTH_RESIZE = Stage(
-    "cloth_resize", 2, "pair", ("garment_corr", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth_resize", 3, "pair", ("garment_corr", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth_resize, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp) + [inp.resize_from[0]],
     files=_materials_files, constants=lambda: dict(_cloth_constants(), resize_frames=st.RESIZE_FRAMES))
