@@ -204,17 +204,12 @@ class StageCache:
             self.log.timings_s[stage] = time.perf_counter() - t0
             self.progress.stage(stage, "reused")
             return self.memory[(stage, key)]
-        repair = None
-        if self.dir:
-            p = result_path(self.dir, stage, key)
-            if os.path.exists(p):
-                res, repair = self._load(p, stage, key, cls)
-                if res is not None:
-                    self.memory[(stage, key)] = res
-                    self.log.cache[stage] = "hit"
-                    self.log.timings_s[stage] = time.perf_counter() - t0
-                    self.progress.stage(stage, "cached")
-                    return res
+        res, repair = self._from_disk(stage, key, cls)
+        if res is not None:
+            self.log.cache[stage] = "hit"
+            self.log.timings_s[stage] = time.perf_counter() - t0
+            self.progress.stage(stage, "cached")
+            return res
         self.progress.stage(stage, "running")
         res = fn()
         self.memory[(stage, key)] = res
@@ -233,18 +228,24 @@ class StageCache:
         derived from the keys of the stages it reads."""
         if (name, key) in self.memory:
             return self.memory[(name, key)]
-        if self.dir:
-            p = result_path(self.dir, name, key)
-            if os.path.exists(p):
-                res, _ = self._load(p, name, key, cls)
-                if res is not None:
-                    self.memory[(name, key)] = res
-                    return res
-        res = fn()
-        self.memory[(name, key)] = res
-        if self.dir:
-            self._store(res, name, key)
+        res, _ = self._from_disk(name, key, cls)
+        if res is None:
+            res = fn()
+            self.memory[(name, key)] = res
+            if self.dir:
+                self._store(res, name, key)
         return res
+
+    def _from_disk(self, stage: str, key: str, cls):
+        """(result, None) for a verified disk entry (kept in memory too); (None, why it was not
+        used) for a bad one; (None, None) when there is none."""
+        p = result_path(self.dir, stage, key) if self.dir else None
+        if p is None or not os.path.exists(p):
+            return None, None
+        res, why = self._load(p, stage, key, cls)
+        if res is not None:
+            self.memory[(stage, key)] = res
+        return res, why
 
     @staticmethod
     def _load(p: str, stage: str, key: str, cls):
