@@ -3,8 +3,8 @@
     outfit ────► garment_corr ──► garment_fit ───────────────┐
                       │                                       ├──► cloth ──► (cloth_resize)
     character ─► body_corr ─────► character_fit ─────────────┤
-          └────► character_sdf (lazy: only when frames collide with the character; coarse
-                   for a closed, consistently wound character, whose triangles decide) ─┘
+          └────► character_sdf (lazy: only when frames collide with the character; coarser
+                   for a closed, consistently wound character) ─┘
 
 A :class:`Stage` is a value: its name, version, scope ("garment" stages run once per outfit,
 "character" stages once per character, "pair" stages once per outfit × character), the stages

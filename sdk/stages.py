@@ -100,9 +100,9 @@ class Outfit:
 @dataclass
 class CharacterSDF:
     """The cloth solver's signed-distance grid of a character (a cached stage: 2-6 s to build on
-    a 13-20k-vertex character, reused by every garment and every resize on it; 0.3 s at twice
-    the voxel for a character that is one closed, consistently wound surface, whose own
-    triangles decide near the surface: ``sdk.solve.cloth.sdf_voxel``).
+    a 13-20k-vertex character, reused by every garment and every resize on it; 0.5 s at twice
+    the voxel for a character that is one closed, consistently wound surface:
+    ``sdk.solve.cloth.sdf_voxel``).
     phi (X,Y,Z) float32 m (negative inside), origin (3,) m (centre of voxel 0), h m."""
 
     phi: np.ndarray

@@ -1,11 +1,11 @@
-"""Which inside test the cloth solver uses for the real character: the fine voxel field when
-the character's triangles cannot decide by themselves (sdk.solve.cloth.needs_sdf), a coarse one
-for points deep inside a closed character otherwise; and the metrics' InsideTester."""
+"""Which inside test the cloth solver uses for the real character: the fine voxel field unless
+the character is one closed, consistently wound surface (sdk.solve.cloth.needs_fine_sdf), a
+coarser one then; and the metrics' InsideTester (winding number alone on a closed surface)."""
 import numpy as np
 import pytest
 import trimesh
 
-from sdk.solve.cloth import needs_sdf
+from sdk.solve.cloth import needs_fine_sdf
 from sdk.solve.cloth.collider import SurfaceTopology
 from sdk.solve.cloth.topology import closed_surface
 from sdk.stages import CharacterSDF
@@ -17,13 +17,13 @@ def _sphere():
     return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
 
 
-def test_closed_consistent_surface_needs_no_field():
+def test_closed_consistent_surface_needs_no_fine_field():
     v, f = _sphere()
     assert closed_surface(v, f)
-    assert not needs_sdf(v, SurfaceTopology(f, v, 0.02))
+    assert not needs_fine_sdf(v, SurfaceTopology(f, v, 0.02))
 
 
-def test_open_inverted_split_two_sided_and_two_part_surfaces_need_the_field():
+def test_open_inverted_split_two_sided_and_two_part_surfaces_need_the_fine_field():
     v, f = _sphere()
     cases = {
         "open (one face missing)": (v, f[1:]),
@@ -39,7 +39,7 @@ def test_open_inverted_split_two_sided_and_two_part_surfaces_need_the_field():
     fs[rows] = np.where(fs[rows] == 0, len(v), fs[rows])
     cases["vertex split at a seam"] = (vs, fs)
     for name, (vv, ff) in cases.items():
-        assert needs_sdf(vv, SurfaceTopology(ff, vv, 0.02)), name
+        assert needs_fine_sdf(vv, SurfaceTopology(ff, vv, 0.02)), name
 
 
 def test_character_field_is_coarse_for_a_closed_character_and_fine_for_an_open_one():

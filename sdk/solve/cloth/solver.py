@@ -111,8 +111,8 @@ class ClothOptions:
     character_sdf_voxel: voxel size of the signed-distance field that decides inside/outside
       for the real character mesh (robots: many parts, two-sided sheets); 0 = trust its face
       normals instead.  A character that is one closed, consistently wound surface gets a field
-      CLOSED_FIELD_FACTOR x coarser, used only deep inside (:func:`sdf_voxel`);
-      ``info["character_inside_test"]`` says which.
+      CLOSED_FIELD_FACTOR x coarser (:func:`sdf_voxel`); ``info["character_inside_test"]`` says
+      which.
     keep_frames: store every frame's positions (float32) in the result.
     settle_speed: m/s; a static frame (the body does not move) stops its substeps once no
       vertex moved faster than this over a substep (push-outs and pin pulls included), but
@@ -458,8 +458,8 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
 
 
 # ----------------------------------------------------------------------------- simulate
-#: a closed character's field only rescues points deep inside (near the surface its own
-#: triangles decide), so it is built this many times coarser than ``character_sdf_voxel``
+#: a closed character's field is built this many times coarser than ``character_sdf_voxel``
+#: (its inside is unambiguous: no open shells, two-sided sheets or buried parts to resolve)
 CLOSED_FIELD_FACTOR = 2.0
 
 
@@ -468,22 +468,22 @@ def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_vox
     cleaning), for callers that dress several garments on one character
     (``BodySequence.character_sdf``): see :func:`sdf_voxel`."""
     topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
-    closed = not needs_sdf(vertices, topo)
+    closed = not needs_fine_sdf(vertices, topo)
     return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, sdf_voxel(closed, voxel))
 
 
 def sdf_voxel(closed: bool, voxel: float) -> float:
-    """Voxel size m of a character's field: ``voxel`` for one that needs the field to tell
-    inside from outside, CLOSED_FIELD_FACTOR x coarser for a closed one, whose field only
-    gives points deep inside their way out (near the surface, within 1.5 voxels, the
-    pseudo-normal sign decides either way)."""
+    """Voxel size m of a character's field: ``voxel`` for one that needs a fine field to tell
+    inside from outside, CLOSED_FIELD_FACTOR x coarser for a closed one.  (The exact closest
+    point on the triangles always gives the distance; the field gives the sign and, deep
+    inside, the way out.  On the demo character the coarse field takes 0.46 s instead of
+    2.8 s, and its drapes were no worse: see docs/cloth-speed-notes.md.)"""
     return voxel * (CLOSED_FIELD_FACTOR if closed else 1.0)
 
 
-def needs_sdf(vertices, topo: SurfaceTopology) -> bool:
-    """Whether a character collider needs the voxel field to tell inside from outside near its
-    surface: unless its cleaned triangles are one closed, consistently wound surface (then
-    the pseudo-normal sign is exact there; the field only rescues points deep inside), it does."""
+def needs_fine_sdf(vertices, topo: SurfaceTopology) -> bool:
+    """Whether a character collider needs the fine voxel field: unless its cleaned triangles
+    are one closed, consistently wound surface (whose inside is unambiguous), it does."""
     return bool(topo.two_sided.any()) or not closed_surface(np.asarray(vertices, np.float64), topo.faces)
 
 
@@ -581,7 +581,7 @@ def _colliders(seq: BodySequence, opts: ClothOptions):
         char_topo = SurfaceTopology(seq.character_faces, seq.character_vertices,
                                     opts.sample_spacing, "character")
         prebuilt = seq.character_sdf
-        closed = not needs_sdf(seq.character_vertices, char_topo)
+        closed = not needs_fine_sdf(seq.character_vertices, char_topo)
         h = sdf_voxel(closed, opts.character_sdf_voxel)
         if prebuilt is not None and h > 0 and abs(prebuilt.h - h) < 1e-9:
             char_topo.sdf = prebuilt
@@ -631,8 +631,9 @@ def _inside_test_name(topo) -> str | None:
     """How the solver told inside from outside on the real character (None: never used)."""
     if topo is None:
         return None
-    near = "face_normals" if topo.closed else "voxel_sdf"
-    return near + ("+deep_field" if topo.closed and topo.sdf is not None else "")
+    if topo.sdf is None:
+        return "face_normals"
+    return "voxel_sdf_coarse (closed surface)" if topo.closed else "voxel_sdf"
 
 
 def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -> ClothResult:
