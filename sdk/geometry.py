@@ -309,7 +309,11 @@ class VoxelInside:
     surface: SurfaceIndex
 
     @classmethod
-    def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 4_000_000) -> "VoxelInside":
+    def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 4_000_000,
+              enclosure: bool = True) -> "VoxelInside":
+        """``enclosure``: also count voxels walled in by the surface along all six axis rays as
+        inside (open shells); off for a closed surface, whose exterior the flood fill finds
+        exactly (the rule would fill the gap under a lowered arm)."""
         from scipy import ndimage
 
         V = np.asarray(vertices, np.float64)
@@ -332,8 +336,8 @@ class VoxelInside:
         exterior = np.isin(lab, border[border > 0])
         # open shells (a robot's torso cover open at neck and arms) enclose space that a flood
         # fill cannot see: also count voxels walled in by the surface along all six axis rays
-        enclosed = np.ones(shape, dtype=bool)
-        for ax in range(3):
+        enclosed = np.full(shape, enclosure, dtype=bool)
+        for ax in range(3 if enclosure else 0):
             fwd = np.logical_or.accumulate(band, axis=ax)
             bwd = np.flip(np.logical_or.accumulate(np.flip(band, ax), axis=ax), ax)
             enclosed &= fwd & bwd

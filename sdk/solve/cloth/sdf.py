@@ -19,12 +19,13 @@ class VoxelSDF:
     about one voxel ``h``.  Built once per static collider (about 1-2 s for 40k faces at
     h = 6 mm)."""
 
-    def __init__(self, vertices, faces, h: float = 0.006):
+    def __init__(self, vertices, faces, h: float = 0.006, enclosure: bool = True):
+        """``enclosure``: open shells count as solid (VoxelInside); off for closed surfaces."""
         from scipy import ndimage
 
         from ...geometry import VoxelInside
 
-        vi = VoxelInside.build(vertices, faces, h=h)
+        vi = VoxelInside.build(vertices, faces, h=h, enclosure=enclosure)
         solid = vi.inside | vi.band
         phi = ndimage.distance_transform_edt(~solid) - ndimage.distance_transform_edt(solid)
         # the solid's boundary voxels sit on the surface band: shift by half a voxel so the

@@ -469,12 +469,14 @@ def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_vox
     (``BodySequence.character_sdf``): see :func:`sdf_voxel`."""
     topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
     closed = not needs_fine_sdf(vertices, topo)
-    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, sdf_voxel(closed, voxel))
+    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, sdf_voxel(closed, voxel),
+                    enclosure=not closed)
 
 
 def sdf_voxel(closed: bool, voxel: float) -> float:
     """Voxel size m of a character's field: ``voxel`` for one that needs a fine field to tell
-    inside from outside, CLOSED_FIELD_FACTOR x coarser for a closed one.  (The exact closest
+    inside from outside, CLOSED_FIELD_FACTOR x coarser for a closed one (built without the
+    open-shell enclosure rule, which would fill the gap under its arms).  (The exact closest
     point on the triangles always gives the distance; the field gives the sign and, deep
     inside, the way out.  On the demo character the coarse field takes 0.46 s instead of
     2.8 s, and its drapes were no worse: see docs/cloth-speed-notes.md.)"""
@@ -587,7 +589,7 @@ def _colliders(seq: BodySequence, opts: ClothOptions):
             char_topo.sdf = prebuilt
         elif h > 0:
             ts = time.perf_counter()
-            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces, h)
+            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces, h, enclosure=not closed)
             tm_sdf = time.perf_counter() - ts
         char_topo.closed = closed
     return proxy_topo, char_topo, tm_sdf
