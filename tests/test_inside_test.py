@@ -72,3 +72,20 @@ def test_metrics_inside_tester_uses_the_winding_number_alone_on_a_closed_charact
     # an open mesh keeps the voxel test
     v, f = _sphere()
     assert InsideTester.build(v, f[1:]).voxels is not None
+
+
+def test_enclosure_rule_only_adds_outside_voxels_on_a_closed_character():
+    """On a closed character the open-shell enclosure rule can only err: every voxel it adds to
+    the solid (between legs, under the arms) is outside by the exact winding number, so the
+    solver's field for such a character is built without it."""
+    from sdk.demo import DEMO_CHARACTER
+    from sdk.geometry import VoxelInside, WindingIndex
+    from sdk.io import load_character
+
+    c = load_character(DEMO_CHARACTER)
+    with_rule = VoxelInside.build(c.vertices, c.faces, h=0.012, enclosure=True)
+    without = VoxelInside.build(c.vertices, c.faces, h=0.012, enclosure=False)
+    added = np.argwhere(with_rule.inside & ~without.inside)
+    assert len(added) > 10 and not (without.inside & ~with_rule.inside).any()
+    centres = with_rule.origin + (added + 0.5) * with_rule.h
+    assert (WindingIndex.build(c.vertices, c.faces)(centres) < 0.5).all()
