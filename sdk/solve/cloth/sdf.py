@@ -7,7 +7,10 @@ the arm).  :class:`VoxelSDF` takes the solid from :class:`sdk.geometry.VoxelInsi
 (flood fill from the border plus axis-ray enclosure, so open shells count), and turns it
 into a signed distance by two Euclidean distance transforms.  The solver uses it only for
 the sign and, deep inside, for the escape direction; near the surface the exact closest
-point on the triangles still gives the distance.
+point on the triangles still gives the distance.  A character that is one closed,
+consistently wound surface gets a coarser field without the enclosure rule (the solver's
+``sdf_voxel``): cloth deep inside still finds its way out (the demo's badly fitted drape kept
+37 vertices inside without any field), at a sixth of the cost.
 """
 from __future__ import annotations
 
