@@ -51,7 +51,6 @@ RESULTS = ROOT / "bench" / "results" / "realistic.json"
 START_COMMIT = "ac0a636"
 LIMITS = dict(clipping_faces=0.005, poke_mm=5.0, strain=0.05, slid=0.05)
 QUICK = ["--quality", "draft", "--frames", "20", "--static-frames", "8"]
-FRAMES: list = []          # --frames N: transition frames for ours / nearest (a speed lever under test)
 
 
 def judge(meta: dict, out_obj: str, tester, sdk_metrics: dict | None = None) -> dict:
@@ -97,14 +96,15 @@ def success(m: dict) -> bool:
                 and m["strain_mean"] <= LIMITS["strain"] and m["slid"] <= LIMITS["slid"] and m["facing_cos"] > 0)
 
 
-def dress(variant: str, meta: dict, start_tree: Path, full: bool) -> dict:
+def dress(variant: str, meta: dict, start_tree: Path, full: bool, frames: int | None = None) -> dict:
+    """``frames``: transition frames for ours / nearest instead of the product default."""
     name = Path(meta["garment_obj"]).parent.name
     out = OUT / variant / name
     tree = start_tree if variant == "start" else ROOT
     cmd = [sys.executable, "-m", "sdk.cli", "dress", meta["garment_obj"], meta["character_obj"], "-o", str(out),
            "--cache-dir", str(OUT / f"cache-{variant}"), "--json", "--quiet", "--format", "obj",
            "--correspondence", "nearest" if variant == "nearest" else "auto"] + ([] if full else QUICK) \
-        + (["--frames", str(FRAMES[0])] if FRAMES and variant != "start" else [])
+        + (["--frames", str(frames)] if frames is not None and variant != "start" else [])
     env = dict(os.environ, PYTHONPATH=str(tree))
     t = time.perf_counter()
     r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
@@ -125,7 +125,7 @@ def dress(variant: str, meta: dict, start_tree: Path, full: bool) -> dict:
     return row
 
 
-def run_pair(pair, meta, variants, start_tree, full) -> dict:
+def run_pair(pair, meta, variants, start_tree, full, frames: int | None = None) -> dict:
     from sdk.geometry import InsideTester
     from sdk.io import load_character
 
@@ -135,7 +135,7 @@ def run_pair(pair, meta, variants, start_tree, full) -> dict:
                kind=meta["garment_spec"]["kind"], source=meta["garment_spec"]["source"], yaw_deg=meta["yaw_deg"],
                n_vertices=int(len(meta["arrays"]["rest"])))
     for v in variants:
-        r = dress(v, meta, start_tree, full)
+        r = dress(v, meta, start_tree, full, frames)
         if r["ok"]:
             r.update(judge(meta, r["obj"], tester, r.get("sdk_metrics")))
         r["success"] = success(r)
@@ -332,8 +332,6 @@ def main(argv=None) -> int:
         return 2
     if a.rejudge:
         return rejudge(a.out, pairs, body)
-    if a.frames is not None:
-        FRAMES[:] = [a.frames]
     if a.generate_only:   # any failure here is fatal: the bench never runs on a partial corpus silently
         for p in pairs:
             materialise(p, body, str(ROOT.parent), str(CACHE))
@@ -354,7 +352,7 @@ def main(argv=None) -> int:
         todo = [v for v in variants if v not in done.get(p.name, set())]
         if not todo:
             return None
-        r = run_pair(p, meta, todo, start_tree, not a.quick)
+        r = run_pair(p, meta, todo, start_tree, not a.quick, a.frames)
         with lock:   # results land as they come: a long run can be read (and committed) midway
             new.append(r)
             rows, vs = write_results(a.out, new, not a.quick)
