@@ -426,6 +426,21 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
 
 #: bump when dressing_metrics changes what it measures (cached metrics are keyed by it)
 METRICS_VERSION = 2
+#: mean |edge strain| above which a drape is reported as over-stretched (cotton stretches
+#: ~1 %; the corpus's undersized garments, XS shorts or an L skirt on a heavy character, 24-35 %)
+STRAIN_WARNING = 0.10
+
+
+def strain_warnings(metrics: dict, garment_names) -> list:
+    """One warning per garment whose mean |edge strain| in ``metrics`` exceeds STRAIN_WARNING."""
+    out = []
+    for name in garment_names:
+        s = metrics.get(f"{name}.mean_abs_strain")
+        if s is not None and s > STRAIN_WARNING:
+            out.append(f"{name}: mean edge strain {100 * s:.0f} % (the cloth is stretched or compressed far "
+                       f"beyond its rest shape): the garment may be too small for this character (try a larger "
+                       f"--size or --auto-size) or its rest shape may be wrong")
+    return out
 
 
 @dataclass

@@ -231,3 +231,12 @@ def test_strain_without_seam_bridges():
     sewn[n * n:, 2] = 0.01
     assert metrics.strain_stats(sewn, V, E, exclude=bridge)["mean_abs"] < 1e-12
     assert metrics.strain_stats(sewn, V, E)["mean_abs"] > 0.01
+
+
+def test_over_stretched_drapes_are_reported():
+    from sdk.stages import STRAIN_WARNING, strain_warnings
+
+    m = {"shirt.mean_abs_strain": 0.03, "shorts.mean_abs_strain": 0.24, "hat.mean_abs_strain": None}
+    w = strain_warnings(m, ["shirt", "shorts", "hat"])
+    assert len(w) == 1 and w[0].startswith("shorts: mean edge strain 24 %") and "--size" in w[0]
+    assert strain_warnings({"a.mean_abs_strain": STRAIN_WARNING}, ["a"]) == []
