@@ -232,9 +232,10 @@ def sheet_path(out: str, variant: str) -> Path:
     return p.with_name(p.stem + "_sheet" + ("" if variant == "ours" else f"_{variant}") + ".png")
 
 
-def write_results(path: str, new: list, full: bool):
+def write_results(path: str, new: list, full: bool, notes: dict | None = None):
     """Merge ``new`` rows into the results file (other pairs keep their last rows; a variant
-    not run keeps its last result) and rewrite the summary; returns (rows, variants)."""
+    not run keeps its last result) and rewrite the summary; ``notes``: top-level provenance
+    fields to set (e.g. judged_by); returns (rows, variants)."""
     old, prev = {}, {}
     if os.path.exists(path):
         with open(path) as f:
@@ -250,6 +251,7 @@ def write_results(path: str, new: list, full: bool):
     for k in ("ours_rerun_note", "judged_by"):       # provenance notes survive a merge
         if k in prev:
             doc[k] = prev[k]
+    doc.update(notes or {})
     bad = bad_summary_fields(doc["summary"])
     if bad:   # never replace a good result by a broken one (raised into main: exit non-zero)
         raise RuntimeError(f"realistic: summary not finite or empty at {', '.join(bad[:10])}; not writing {path}")
@@ -289,14 +291,8 @@ def rejudge(path: str, pairs: list, body) -> int:
         new.append(row)
         print(json.dumps({"pair": p.name, **{v: row[v]["success"] for v in ("ours", "nearest", "start") if v in row}}),
               flush=True)
-    rows, variants = write_results(path, new, True)
-    with open(path) as f:
-        doc = json.load(f)
-    doc["judged_by"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                      text=True).stdout.strip() or "unknown"
-    with open(path + ".tmp", "w") as f:
-        json.dump(doc, f, indent=1, default=float)
-    os.replace(path + ".tmp", path)
+    sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
+    rows, variants = write_results(path, new, True, notes={"judged_by": sha.strip() or "unknown"})
     print_table(rows, variants)
     print("\nsummary:", json.dumps(summarise(rows, variants), indent=1))
     return 0

@@ -468,9 +468,18 @@ def character_sdf(vertices, faces, voxel: float = ClothOptions.character_sdf_vox
     cleaning), for callers that dress several garments on one character
     (``BodySequence.character_sdf``): see :func:`sdf_voxel`."""
     topo = SurfaceTopology(faces, vertices, sample_spacing=1.0, name="character")
+    closed, h = _field_spec(vertices, topo, voxel)
+    return _build_field(vertices, topo, closed, h)
+
+
+def _field_spec(vertices, topo: SurfaceTopology, voxel: float) -> tuple[bool, float]:
+    """(the character is one closed surface, voxel size m of its field; 0: none)."""
     closed = not needs_fine_sdf(vertices, topo)
-    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, sdf_voxel(closed, voxel),
-                    enclosure=not closed)
+    return closed, sdf_voxel(closed, voxel)
+
+
+def _build_field(vertices, topo: SurfaceTopology, closed: bool, h: float) -> VoxelSDF:
+    return VoxelSDF(np.asarray(vertices, dtype=np.float64), topo.faces, h, enclosure=not closed)
 
 
 def sdf_voxel(closed: bool, voxel: float) -> float:
@@ -583,13 +592,12 @@ def _colliders(seq: BodySequence, opts: ClothOptions):
         char_topo = SurfaceTopology(seq.character_faces, seq.character_vertices,
                                     opts.sample_spacing, "character")
         prebuilt = seq.character_sdf
-        closed = not needs_fine_sdf(seq.character_vertices, char_topo)
-        h = sdf_voxel(closed, opts.character_sdf_voxel)
+        closed, h = _field_spec(seq.character_vertices, char_topo, opts.character_sdf_voxel)
         if prebuilt is not None and h > 0 and abs(prebuilt.h - h) < 1e-9:
             char_topo.sdf = prebuilt
         elif h > 0:
             ts = time.perf_counter()
-            char_topo.sdf = VoxelSDF(seq.character_vertices, char_topo.faces, h, enclosure=not closed)
+            char_topo.sdf = _build_field(seq.character_vertices, char_topo, closed, h)
             tm_sdf = time.perf_counter() - ts
         char_topo.closed = closed
     return proxy_topo, char_topo, tm_sdf

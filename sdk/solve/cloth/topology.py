@@ -98,9 +98,10 @@ def closed_surface(v: np.ndarray, faces: np.ndarray) -> bool:
     """True when the triangles are one connected surface, closed and consistently wound (every
     directed edge appears once and its reverse once), enclosing a positive volume.
 
-    On such a surface the sign of ``dot(p - closest, pseudo-normal)`` is the inside test, so a
-    collider needs no voxel field.  Vertices split at UV seams leave edges unpaired: such a
-    mesh counts as open (the conservative answer).  v (V,3) m, faces (F,3) int.
+    Such a surface's inside is unambiguous (no open shells, two-sided sheets or buried parts):
+    the winding number alone decides it, and the cloth collider's voxel field can be coarse.
+    Vertices split at UV seams leave edges unpaired: such a mesh counts as open (the
+    conservative answer).  v (V,3) m, faces (F,3) int.
     """
     if len(faces) < 4:
         return False
