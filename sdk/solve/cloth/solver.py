@@ -34,6 +34,7 @@ from ...errors import InvalidMeshError, OptionsError, SimulationError
 from ..transition import BodySequence
 from .collider import SurfaceTopology
 from .constraints import BendSet, StretchSet, dihedral_and_gradients
+from .face_contact import LONG_EDGE_FACTOR, FaceSamples
 from .materials import Material, resolve_material
 from .sdf import VoxelSDF
 from .step import STAT_NAMES, ClothState, init_state, step_frame
@@ -117,6 +118,10 @@ class ClothOptions:
     settle_speed: m/s; a static frame (the body does not move) stops its substeps once no
       vertex moved faster than this over a substep (push-outs and pin pulls included), but
       not before ``settle_min_substeps``; 0 = always run every substep.
+    face_samples: rest edges longer than this x the median rest edge, and the faces that have
+      one, get contact sample points between their vertices (see face_contact.py: a long flat
+      face otherwise cuts through the body between its corners); 0 = off.
+      face_thickness: the distance kept between those points and the body.
     """
     material: object = "cotton"
     piece_materials: dict = field(default_factory=dict)
@@ -149,6 +154,8 @@ class ClothOptions:
     keep_frames: bool = False
     settle_speed: float = 0.0
     settle_min_substeps: int = 4
+    face_samples: float = LONG_EDGE_FACTOR
+    face_thickness: float = 0.002
 
     def validate(self) -> "ClothOptions":
         def num(name, lo=None, hi=None, integer=False, strict_lo=False):
@@ -187,6 +194,8 @@ class ClothOptions:
         num("weightless_frames", 0, integer=True)
         num("settle_speed", 0)
         num("settle_min_substeps", 1, 1000, integer=True)
+        num("face_samples", 0)
+        num("face_thickness", 0)
         if self.damping is not None:
             num("damping", 0)
         if self.method not in ("jacobi", "gauss_seidel"):
@@ -534,6 +543,7 @@ class ClothModel:
     sdf_s: float = 0.0
     pin_compliance: np.ndarray | None = None
     pin_lift: np.ndarray | None = None
+    samples: FaceSamples | None = None
 
 
 def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
@@ -571,7 +581,8 @@ def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     return ClothModel(opts, x0, faces_in, rest_in, rest_triangles, body_sequence, G, resize, w,
                       w > 0, hard, pins, pin_idx, pin_tg, proxy_topo, char_topo, use_cc,
                       1.0 / opts.fps, np.asarray(opts.gravity, dtype=np.float64),
-                      time.perf_counter() - t_start, tm_sdf, *_pin_hold(pins, pin_idx))
+                      time.perf_counter() - t_start, tm_sdf, *_pin_hold(pins, pin_idx),
+                      FaceSamples.build(G.faces, G.stretch.edges, G.stretch.rest, opts.face_samples))
 
 
 def _pin_hold(pins: Pins | None, pin_idx):
@@ -661,6 +672,8 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                 resize=model.resize.tolist(), projections=int(state.projections),
                 candidate_refreshes=int(contact.n_refresh), contact_tests=int(contact.n_tests),
                 full_contact_tests=int(contact.n_full_total),
+                face_samples=len(model.samples) if model.samples is not None else 0,
+                face_sample_pushes=int(state.face.n_pushes) if state.face is not None else 0,
                 settled_substeps_skipped=int(state.settled_substeps_skipped),
                 projections_per_s=float(state.projections / max(tm["constraints"], 1e-9)),
                 body_duplicate_faces_removed=int(model.proxy_topo.n_duplicates_removed),

@@ -26,6 +26,7 @@ import numpy as np
 from ...errors import SimulationError
 from .collider import SurfaceFrame, full_projection, project
 from .contact import BodyContact, interp_T
+from .face_contact import FaceContact
 from .proximity import find_pairs, project_pairs
 
 if TYPE_CHECKING:                                   # pragma: no cover
@@ -38,7 +39,7 @@ _FAR = 0.1        # m: KD search bound; points without a sample this close get t
                   # nearest face from an unbounded search (slower, but such points are few)
 _K_SUB = 6        # candidate faces per vertex kept for the per-substep tests (fewer lets
                   # points slide under an uncovered face next to a mesh vertex)
-TIMING_NAMES = ("frame_queries", "constraints", "body_contact", "cloth_contact", "integrate")
+TIMING_NAMES = ("frame_queries", "constraints", "body_contact", "face_contact", "cloth_contact", "integrate")
 
 
 @dataclass
@@ -46,7 +47,8 @@ class ClothState:
     """What the solver changes from frame to frame.
 
     frame: index of the next frame to run.  x, v (N,3): positions m and velocities m/s.
-    contact: the body-contact state (active set, candidates, certificates, stuck counters).
+    contact: the body-contact state (active set, candidates, certificates, stuck counters);
+    face: the long faces' sample contact (None when the garment has no long edge).
     carry: the previous frame's end query, reused as the next frame's start query.
     prev_topo / prev_body / start_surf: the collider at the end of the previous frame.
     attach: body binding of attached pins (made when they start); pin_gain (K,) 0/1: attached
@@ -71,6 +73,7 @@ class ClothState:
     last_target: np.ndarray | None = None
     projections: int = 0
     settled_substeps_skipped: int = 0
+    face: FaceContact | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -89,11 +92,13 @@ def init_state(model: "ClothModel") -> ClothState:
     o = model.opts
     contact = BodyContact(o, model.garment.mu_s, model.garment.mu_k, model.free, _K_SUB, o.k_near)
     tm = dict(setup=model.setup_s, character_sdf=model.sdf_s, **{k: 0.0 for k in TIMING_NAMES})
+    face = (FaceContact(model.samples, o.face_thickness, o.max_pushout, model.free)
+            if model.samples is not None else None)
     return ClothState(x=model.x0.copy(), v=np.zeros_like(model.x0), contact=contact,
                       stats={k: np.zeros(T) for k in STAT_NAMES}, timings=tm,
                       pin_targets=model.pin_targets, prev_topo=topo, prev_body=B,
                       start_surf=SurfaceFrame(topo, B),
-                      frames=np.zeros((T, N, 3), np.float32) if o.keep_frames else None)
+                      frames=np.zeros((T, N, 3), np.float32) if o.keep_frames else None, face=face)
 
 
 @dataclass
@@ -196,6 +201,9 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         # the carried motion is the same every substep of the frame
         shift = interp_T(dBsT, topo.faces[pr0.face[fol]], pr0.bary[fol] * wf[fol, None])
     contact.begin_substeps(dBsT)
+    if state.face is not None:
+        state.face.begin_frame(_query(start_surf, model.samples.points(x), o, max(band, _FAR)), x,
+                               band, body_disp / nsub)
     pairs = None
     if model.use_cc:
         pairs = find_pairs(x, G.faces, G.rest, G.face_piece, G.face_layer, G.vertex_piece,
@@ -276,6 +284,13 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
     ns = fr.n0 + fr.dn * t1 if fr.moving else fr.n0
     x_old, hits = state.contact.apply(xp, x, x_old, BsT, fr.dBsT, ns, t1, fr.moving)
     tm["body_contact"] += time.perf_counter() - tb
+
+    if state.face is not None:
+        # after vertex contact: the faces' shape between their corners has the last word
+        # (a vertex it moves into the body is pushed out again next substep)
+        tf = time.perf_counter()
+        x_old = state.face.apply(xp, x, x_old, fr.topo, BsT, ns)
+        tm["face_contact"] += time.perf_counter() - tf
 
     if model.use_cc:
         tcc = time.perf_counter()
