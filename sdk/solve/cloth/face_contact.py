@@ -11,8 +11,8 @@ garments measured (202-250 faces a garment).
 and inside every face with a long edge (its level-n barycentric grid), each a fixed blend of
 at most three vertices. Each substep :class:`FaceContact` projects the points near the body
 onto it (the same exact closest point over candidate faces as vertex contact) and moves the
-blend's vertices by the least-norm change that brings a point back to ``thickness`` outside
-(dx_k = w_k d / sum w^2, averaged over the points sharing a vertex). The part of a push that
+blend's vertices so that the point comes back to ``thickness`` outside (each vertex by the
+weight-averaged move of the points it carries). The part of a push that
 undoes a violation already there at the substep's start gives the cloth no speed, as for
 vertex contact. Metres.
 """
@@ -26,17 +26,16 @@ from .collider import project
 
 #: rest edges longer than this x the median rest edge get contact samples (0 = off)
 LONG_EDGE_FACTOR = 2.5
-EDGE_SPACING = 1.5  # median rest edges between samples (sag between them ~1 mm on a 4 cm radius)
+EDGE_SPACING = 1.0  # median rest edges between samples
 _MAX_LEVEL = 8      # samples per long edge at most _MAX_LEVEL - 1
 
 
 @dataclass(frozen=True)
 class FaceSamples:
     """Contact sample points as blends of cloth vertices: vid (S,3) vertex ids, w (S,3)
-    weights summing to 1 (unused slots weight 0), wn (S,) 1 / sum w^2."""
+    weights summing to 1 (unused slots weight 0)."""
     vid: np.ndarray
     w: np.ndarray
-    wn: np.ndarray
 
     @classmethod
     def build(cls, faces, edges, rest_lengths, factor: float = LONG_EDGE_FACTOR) -> "FaceSamples | None":
@@ -73,7 +72,7 @@ class FaceSamples:
             return None
         vid = np.concatenate(vid).astype(np.int64)
         w = np.concatenate(w)
-        return cls(vid, w, 1.0 / np.einsum("ij,ij->i", w, w))
+        return cls(vid, w)
 
     def __len__(self):
         return len(self.vid)
@@ -106,6 +105,9 @@ class FaceContact:
         self.max_pushout = max_pushout
         self.free = free
         self.n_pushes = 0
+        # substeps each point has stayed inside despite its capped push: the cap grows with
+        # it (as for vertex contact), so the cloth's stretch cannot hold a face in the body
+        self.stuck = np.zeros(len(samples))
 
     def begin_frame(self, pr0, x, band: float, body_step: float):
         """pr0: the frame-start query of all sample points (step._query) at cloth positions x;
@@ -136,13 +138,17 @@ class FaceContact:
         rows = a[loc]
         pr = project(s.points(xp, rows), self.cand[loc], topo, BsT.T, ns, BsT)
         pen = self.thickness - pr.dist
+        self.stuck[rows] = np.where(pr.dist < 0, self.stuck[rows] + 1, 0)
         g_last = self.gap[loc]
         self.gap[loc] = self.safe[loc] = pr.dist
         hit = np.nonzero(pen > 0)[0]
         if len(hit) == 0:
             return x_old
         self.n_pushes += len(hit)
-        push = np.where(g_last[hit] < 0, np.minimum(pen[hit], self.max_pushout), pen[hit])
+        # shallow dips (the usual sag between corners) are undone at once, deep crossings a
+        # millimetre a substep
+        cap = self.thickness + self.max_pushout * (1.0 + 0.1 * self.stuck[rows[hit]])
+        push = np.where(g_last[hit] < 0, np.minimum(pen[hit], cap), pen[hit])
         pre = np.clip(self.thickness - g_last[hit], 0.0, push)
         nrm = pr.normal[hit]
         dx, ids = self._spread(rows[hit], nrm * push[:, None], len(xp))
@@ -155,15 +161,14 @@ class FaceContact:
         return x_old
 
     def _spread(self, rows, d, n):
-        """Least-norm vertex moves for point moves d (R,3) of sample ``rows``, averaged over
-        the points sharing a vertex; (moves (K,3), free vertex ids (K,))."""
-        vid, w = self.s.vid[rows], self.s.w[rows]
-        coef = w * self.s.wn[rows, None]                  # (R,3)
-        flat = vid.reshape(-1)
-        used = (w.reshape(-1) > 0)
+        """Vertex moves for point moves d (R,3) of sample ``rows``: each vertex moves by the
+        weight-averaged moves its points need (exact for one point, and for points along a
+        face that all need the same lift; a least-norm share per point would leave every
+        point of a uniformly sunk edge short of the surface). (moves (K,3), free ids (K,))."""
+        vid, w = self.s.vid[rows].reshape(-1), self.s.w[rows].reshape(-1)
         acc = np.zeros((n, 3))
         for c in range(3):
-            acc[:, c] = np.bincount(flat[used], weights=(coef * d[:, c:c + 1]).reshape(-1)[used], minlength=n)
-        cnt = np.bincount(flat[used], minlength=n)
-        ids = np.nonzero((cnt > 0) & self.free)[0]
-        return acc[ids] / cnt[ids, None], ids
+            acc[:, c] = np.bincount(vid, weights=w * np.repeat(d[:, c], 3), minlength=n)
+        wsum = np.bincount(vid, weights=w, minlength=n)
+        ids = np.nonzero((wsum > 0) & self.free)[0]
+        return acc[ids] / wsum[ids, None], ids

@@ -39,7 +39,7 @@ from .materials import Material, resolve_material
 from .sdf import VoxelSDF
 from .step import STAT_NAMES, ClothState, init_state, step_frame
 from .topology import (bending_stencils, closed_surface, face_areas, face_pieces,
-                       nondegenerate_faces, unique_edges, validate_faces, validate_vertices,
+                       nondegenerate_faces, tack_pairs, unique_edges, validate_faces, validate_vertices,
                        vertex_from_faces)
 
 _EPS = 1e-12
@@ -122,6 +122,9 @@ class ClothOptions:
       one, get contact sample points between their vertices (see face_contact.py: a long flat
       face otherwise cuts through the body between its corners); 0 = off.
       face_thickness: the distance kept between those points and the body.
+    tack_radius: x the median rest edge: an open-edge vertex of one piece this close to a
+      vertex of another piece of the same layer at rest is tied to it at that distance
+      (a collar or pocket modelled as its own mesh island is sewn on where it lies); 0 = off.
     """
     material: object = "cotton"
     piece_materials: dict = field(default_factory=dict)
@@ -155,7 +158,8 @@ class ClothOptions:
     settle_speed: float = 0.0
     settle_min_substeps: int = 4
     face_samples: float = LONG_EDGE_FACTOR
-    face_thickness: float = 0.002
+    face_thickness: float = 0.0015
+    tack_radius: float = 1.5
 
     def validate(self) -> "ClothOptions":
         def num(name, lo=None, hi=None, integer=False, strict_lo=False):
@@ -196,6 +200,7 @@ class ClothOptions:
         num("settle_min_substeps", 1, 1000, integer=True)
         num("face_samples", 0)
         num("face_thickness", 0)
+        num("tack_radius", 0)
         if self.damping is not None:
             num("damping", 0)
         if self.method not in ("jacobi", "gauss_seidel"):
@@ -310,6 +315,7 @@ class _Garment:
     mu_k: np.ndarray
     stretch: StretchSet
     bend: BendSet
+    tacks: StretchSet | None   # distance constraints where separate pieces touch at rest
     n_pieces: int
     n_layers: int
     piece_mass: np.ndarray
@@ -426,9 +432,17 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
     alpha_b = per_face["bend_compliance"][fpair[:, 0]] * a2 / np.maximum(3 * le ** 2, _EPS)
     # bending is soft: Jacobi converges fine for it and has no per-colour overhead
     bend = BendSet(st, th0, alpha_b, N, "jacobi", opts.relaxation)
+    tacks = None
+    if opts.tack_radius > 0 and n_pieces > 1:
+        tp = tack_pairs(rest, f, fp, fl, opts.tack_radius * float(np.median(L)))
+        if len(tp):
+            # as stiff as the typical cloth edge, at the pieces' rest distance
+            a = np.full(len(tp), float(np.median(stretch.alpha_tension)))
+            tacks = StretchSet(tp, np.linalg.norm(rest[tp[:, 0]] - rest[tp[:, 1]], axis=1), a, a, N,
+                               opts.method, opts.relaxation)
 
     return _Garment(f, fp.astype(np.int64), fl, vertex_from_faces(fp, f, N),
-                    vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend,
+                    vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend, tacks,
                     n_pieces, int(len(np.unique(fl))),
                     np.bincount(fp, weights=area * per_face["density"], minlength=n_pieces))
 
@@ -575,6 +589,8 @@ def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         w[pin_idx] = 0.0
     G.stretch.prepare(w)
     G.bend.prepare(w)
+    if G.tacks is not None:
+        G.tacks.prepare(w)
     proxy_topo, char_topo, tm_sdf = _colliders(body_sequence, opts)
     sc = opts.self_collision
     use_cc = sc == "all" or (sc in ("auto", "pieces") and (G.n_pieces > 1 or G.n_layers > 1))
@@ -667,6 +683,7 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                                          default=str).encode()).hexdigest()[:16]
     info = dict(n_vertices=len(model.x0), n_faces=int(len(model.faces)),
                 n_edges=int(len(G.stretch.edges)), n_hinges=int(len(G.bend.stencils)),
+                n_tacks=int(len(G.tacks)) if G.tacks is not None else 0,
                 n_pieces=G.n_pieces, n_layers=G.n_layers, piece_mass_kg=G.piece_mass.tolist(),
                 n_frames=model.body.n_frames, cloth_contact=bool(model.use_cc),
                 resize=model.resize.tolist(), projections=int(state.projections),

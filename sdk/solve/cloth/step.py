@@ -251,8 +251,12 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
     G.bend.begin_substep()
     do_bend = (s - 1) % o.bend_every == 0
     hb2 = h2 * min(o.bend_every, fr.nsub - s + 1) ** 2
+    if G.tacks is not None:
+        G.tacks.begin_substep()
     for _ in range(o.iterations):
         G.stretch.project(xp, h2, o.stretch_iterations)
+        if G.tacks is not None:
+            G.tacks.project(xp, h2, o.stretch_iterations)
         if do_bend:
             G.bend.project(xp, hb2)
         if fr.pins_on and not model.hard:
@@ -267,7 +271,7 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
                 d[lift, 2] = 0.0
                 np.maximum(d[:, 1], np.where(lift, 0.0, -np.inf), out=d[:, 1])
             xp[pin_idx] += d * gain[:, None]
-    state.projections += o.iterations * (o.stretch_iterations * len(G.stretch.edges)
+    state.projections += o.iterations * (o.stretch_iterations * (len(G.stretch.edges) + len(G.tacks or ()))
                                          + do_bend * len(G.bend.stencils))
     # substep-limited motion: no vertex moves more than max_velocity * h (this also
     # bounds constraint snaps, so nothing can jump through a limb)

@@ -174,3 +174,31 @@ def colour_constraints(members: np.ndarray, n_vertices: int, seed: int = 0) -> n
 def incidence_count(members: np.ndarray, n_vertices: int) -> np.ndarray:
     """Number of constraints touching each vertex (N,) float64."""
     return np.bincount(members.reshape(-1), minlength=n_vertices).astype(np.float64)
+
+
+def tack_pairs(rest, faces, face_piece, face_layer, radius: float):
+    """Where the separate pieces of one garment touch at rest: pairs (K,2) of an open-edge
+    vertex of one piece and the nearest vertex of another piece of the same layer within
+    ``radius`` m (rest shape), sorted and unique. A collar, yoke or pocket modelled as its
+    own mesh island lies on the piece it is sewn to; unconnected, it slides off it (the
+    corpus t-shirt's main piece, whose neck hole the collar covers, slid off the shoulders)."""
+    from scipy.spatial import cKDTree
+
+    F = np.asarray(faces, np.int64)
+    N = len(rest)
+    vp = vertex_from_faces(face_piece, F, N, fill=-1)
+    vl = vertex_from_faces(face_layer, F, N, fill=-1)
+    he = np.sort(np.stack([F, np.roll(F, -1, axis=1)], -1).reshape(-1, 2), axis=1)
+    e, cnt = np.unique(he, axis=0, return_counts=True)
+    bnd = np.unique(e[cnt == 1])
+    if len(bnd) == 0 or len(np.unique(vp[vp >= 0])) < 2:
+        return np.zeros((0, 2), np.int64)
+    k = 8
+    d, idx = cKDTree(rest).query(rest[bnd], k=k, distance_upper_bound=radius)
+    ok = (idx < N)
+    idx = np.where(ok, idx, 0)
+    ok &= (vp[idx] != vp[bnd, None]) & (vl[idx] == vl[bnd, None]) & (vp[idx] >= 0)
+    has = ok.any(1)
+    first = np.argmax(ok, axis=1)[has]
+    pairs = np.sort(np.stack([bnd[has], idx[has, first]], 1), axis=1)
+    return np.unique(pairs, axis=0).astype(np.int64)
