@@ -13,7 +13,7 @@ own manifest metrics, which the starting point does not have): interpenetration 
 clipping_faces / poke-through against the character (sdk.metrics), mean / p95 |edge strain|
 against the rest garment without box-mesh seam bridges, `slid` from landmarks (the anchor's
 height relative to the pelvis / neck of the body the garment was made on vs. the character's,
-in character heights), and facing (the garment's front on the character's front).
+in character heights, on the worse of the anchor's left and right halves), and facing (the garment's front on the character's front).
 success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, mean strain <=
 5 %, slid <= 0.05, facing right.
 
@@ -79,9 +79,10 @@ def judge(meta: dict, out_obj: str, tester, sdk_metrics: dict | None = None) -> 
     # character (scaled with the garment), against where it ended
     ref_g, ref_c = ((meta["garment_pelvis_y"], meta["character_pelvis_y"]) if meta["bottom"]
                     else (meta["garment_neck_y"], meta["character_neck_y"]))
+    # (on the worse side: off one shoulder is as visible as off both)
     anc = a["anchor"]
-    expected = ref_c + (a["rest"][anc, 1].mean() - ref_g)
-    slid = float((expected - V[anc, 1].mean()) / meta["character_height"])
+    expected = ref_c + (a["rest"][anc, 1] - ref_g)
+    slid = M.worse_side_mean(expected - V[anc, 1], a["rest"][anc, 0]) / meta["character_height"]
     front, f = a["front"], np.asarray(meta["facing"])
     d = V[front].mean(0) - V[~front].mean(0)
     facing = float(d[[0, 2]] @ f[[0, 2]] / max(np.linalg.norm(d[[0, 2]]), 1e-9))

@@ -222,11 +222,23 @@ def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, charac
     return {"count": int(sel.sum()), "max_depth_mm": float(d[sel].max() * 1e3), "vertices": cand[sel]}
 
 
+def worse_side_mean(values: np.ndarray, x: np.ndarray) -> float:
+    """The larger of the means of ``values`` on either side of the median of ``x`` (a
+    garment slipping off one shoulder, or down one hip, is as visible as off both)."""
+    values = np.asarray(values, np.float64)
+    if len(values) == 0:
+        return 0.0
+    left = np.asarray(x) <= np.median(x)
+    sides = [values[m].mean() for m in (left, ~left) if m.any()]
+    return float(max(sides))
+
+
 def slid(rest_vertices: np.ndarray, final_vertices: np.ndarray, anchor: np.ndarray,
          rest_proxy: np.ndarray, final_proxy: np.ndarray, proxy_faces: np.ndarray, height: float) -> float:
     """How far the garment's anchor (waistband of a bottom; neckline and shoulders of a top)
     moved down the body between the rest garment around the proxy fitted inside it and the
-    final drape, in body heights (positive = lower than worn; 0 for an empty anchor).
+    final drape, in body heights (positive = lower than worn; 0 for an empty anchor), on the
+    worse of its two sides (left and right of the rest garment's x median).
 
     Each anchor vertex is tied to its closest point on the rest-fitted proxy (``rest_proxy``
     vertices); the same surface point on the proxy fitted to the character (``final_proxy``,
@@ -239,7 +251,7 @@ def slid(rest_vertices: np.ndarray, final_vertices: np.ndarray, anchor: np.ndarr
     _, q, f, bary = SurfaceIndex.build(rest_proxy, proxy_faces).query(P)
     target = np.einsum("mk,mkd->md", bary, np.asarray(final_proxy, np.float64)[np.asarray(proxy_faces)[f]])
     expected_y = target[:, 1] + (P[:, 1] - q[:, 1])
-    return float(np.mean(expected_y - np.asarray(final_vertices, np.float64)[a, 1]) / height)
+    return worse_side_mean(expected_y - np.asarray(final_vertices, np.float64)[a, 1], P[:, 0]) / height
 
 
 def seam_bridge_edges(rest_vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray) -> np.ndarray:

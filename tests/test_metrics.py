@@ -209,6 +209,10 @@ def test_slid_in_body_heights():
     # the garment stayed 0.3 m lower than the body: slid 0.3 / 2 body heights
     np.testing.assert_allclose(metrics.slid(garment, garment, anchor, proxy, proxy + [0, 0.3, 0], pf, 2.0), 0.15)
     assert metrics.slid(garment, garment, anchor[:0], proxy, proxy, pf, 2.0) == 0.0
+    # off one side only (the right half of the anchor 0.3 m low): as slid as off both
+    one = garment.copy()
+    one[anchor[garment[anchor, 0] > np.median(garment[anchor, 0])], 1] -= 0.3
+    np.testing.assert_allclose(metrics.slid(garment, one, anchor, proxy, proxy, pf, 2.0), 0.15)
 
 
 def test_strain_without_seam_bridges():
