@@ -105,6 +105,7 @@ class FaceContact:
         self.max_pushout = max_pushout
         self.free = free
         self.n_pushes = 0
+        self.n_tests = 0
         # substeps each point has stayed inside despite its capped push: the cap grows with
         # it (as for vertex contact), so the cloth's stretch cannot hold a face in the body
         self.stuck = np.zeros(len(samples))
@@ -136,6 +137,7 @@ class FaceContact:
         if len(loc) == 0:
             return x_old
         rows = a[loc]
+        self.n_tests += len(loc)
         pr = project(s.points(xp, rows), self.cand[loc], topo, BsT.T, ns, BsT)
         pen = self.thickness - pr.dist
         self.stuck[rows] = np.where(pr.dist < 0, self.stuck[rows] + 1, 0)

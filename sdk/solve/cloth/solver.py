@@ -690,6 +690,7 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                 candidate_refreshes=int(contact.n_refresh), contact_tests=int(contact.n_tests),
                 full_contact_tests=int(contact.n_full_total),
                 face_samples=len(model.samples) if model.samples is not None else 0,
+                face_sample_tests=int(state.face.n_tests) if state.face is not None else 0,
                 face_sample_pushes=int(state.face.n_pushes) if state.face is not None else 0,
                 settled_substeps_skipped=int(state.settled_substeps_skipped),
                 projections_per_s=float(state.projections / max(tm["constraints"], 1e-9)),
