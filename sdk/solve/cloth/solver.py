@@ -684,6 +684,9 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
     info = dict(n_vertices=len(model.x0), n_faces=int(len(model.faces)),
                 n_edges=int(len(G.stretch.edges)), n_hinges=int(len(G.bend.stencils)),
                 n_tacks=int(len(G.tacks)) if G.tacks is not None else 0,
+                n_pins=int(len(model.pin_idx)) if model.pin_idx is not None else 0,
+                pins_bound=(int(state.pin_gain.sum()) if state.pin_gain is not None
+                            else int(len(model.pin_idx)) if model.pin_idx is not None else 0),
                 n_pieces=G.n_pieces, n_layers=G.n_layers, piece_mass_kg=G.piece_mass.tolist(),
                 n_frames=model.body.n_frames, cloth_contact=bool(model.use_cc),
                 resize=model.resize.tolist(), projections=int(state.projections),

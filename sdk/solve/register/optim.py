@@ -29,6 +29,8 @@ class Priors:
     disp_lap mean |L d|^2 (m^2); shape_ball relu(||beta|| - shape_norm)^2 (betas are N(0, I)
     over the proxy's population, so ||beta|| is the Mahalanobis distance to its mean);
     pose_rest (J,) per-joint weights of |theta_j|^2 (rad^2): holds joints at the rest pose.
+    upright: rad^2 of the root rotation's x and z (pitch and roll) components: garments and
+    characters stand upright (y-up), a loose robe otherwise lets the body lean back in it.
 
     """
     shape: float = 0.0
@@ -42,6 +44,7 @@ class Priors:
     pose_l2: float = 0.0
     disp: float = 0.0
     disp_lap: float = 0.0
+    upright: float = 0.0
 
 
 @dataclass
@@ -128,6 +131,13 @@ class Objective:
             total += pr.pose_limits * val
             if want_grad:
                 grads["pose"] = grads["pose"] + pr.pose_limits * g
+        if pr.upright:
+            r = p["pose"][0, [0, 2]]
+            parts["upright"] = float(r @ r)
+            total += pr.upright * parts["upright"]
+            if want_grad:
+                grads["pose"] = grads["pose"].copy()
+                grads["pose"][0, [0, 2]] += 2.0 * pr.upright * r
         if pr.pose_l2:
             q = p["pose"][1:]
             parts["pose_l2"] = float(np.sum(q * q))
