@@ -70,12 +70,11 @@ def test_bare_parts_stay_at_rest(body, shirt):
     assert np.abs(fit.theta_c[idx]).max() < 0.01
 
 
-@pytest.mark.parametrize("kind", ["shirt", pytest.param("trousers", marks=pytest.mark.xfail(
-    reason="issue 11 (open): on the merged main the trousers' fit moves 1.08 cm under this noise "
-           "(0.3 cm on the branch that introduced the stay term); the goal stays < 1 cm", strict=False))])
+@pytest.mark.parametrize("kind", ["shirt", "trousers"])
 def test_fit_is_stable_under_correspondence_noise(body, shirt, kind):
     """Correspondences perturbed by 1e-3 body heights move the fitted proxy by < 1 cm (before:
-    up to 4 cm on trousers, 2.8 cm on the demo t-shirt: the push-inside rounds amplified it)."""
+    up to 4 cm on trousers, 2.8 cm on the demo t-shirt: the push-inside rounds amplified it;
+    the trousers 1.08 cm until the upright prior held their root: 0.90 cm)."""
     if kind == "shirt":
         g, ref = shirt
     else:

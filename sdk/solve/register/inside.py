@@ -56,7 +56,6 @@ class GarmentFitOptions:
     w_pose_l2: float = 1e-8
     w_neutral: float = 1.0                 # |theta_j|^2 on joints of parts the garment leaves bare
     w_upright: float = 1e-2                # root pitch^2 + roll^2: the body stands upright in it
-    w_anchor: float = 1.0                  # c2s again on the band the garment hangs from (see _anchor)
     neutral_coverage: float = 0.25         # parts with less of their surface covered are bare
     w_lap: float = 1e-3
     w_pene: float = 300.0
@@ -94,14 +93,14 @@ class GarmentFitOptions:
         the rest A-pose (the garment's own pose; uncovered legs fold otherwise); the inside
         test pairs seam slivers only with points that project inside them (see
         proxy_outside_garment). Measured in bench/register_boxmesh.py."""
-        base = dict(c2s_axis_weight=(0.02, 1.0, 0.02), w_slices=1.0, w_shape=1e-4, w_anchor=0.0,
+        base = dict(c2s_axis_weight=(0.02, 1.0, 0.02), w_slices=1.0, w_shape=1e-4,
                     shape_radius=1.5, w_pose_l2=1e-3, sliver_edge=_SLIVER_FACTOR, preset="box_mesh")
         base.update(overrides)
         return cls(**base)
 
     def validate(self) -> "GarmentFitOptions":
         for k in ("w_c2s", "w_shape", "w_shape_box", "w_shape_ball", "w_pose_limits", "w_pose_l2",
-                  "w_neutral", "w_upright", "w_anchor", "w_lap", "w_pene", "w_slices", "margin", "retry_prior_factor"):
+                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_slices", "margin", "retry_prior_factor"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise OptionsError(f"GarmentFitOptions.{k}: must be a finite number >= 0, got {v!r}")
@@ -173,22 +172,6 @@ def _orient_normals(gv, gf, targets_posed):
     vote = np.einsum("ij,ij->i", fn, cen - tgt)
     flip = np.bincount(lab, weights=np.sign(vote), minlength=n_comp) < 0
     return np.where(flip[lab][:, None], -fn, fn), int(flip.sum())
-
-
-def _anchor(body, gv, gf, face_id, bary) -> np.ndarray:
-    """The band a garment hangs from (sdk.solve.waistband: a bottom's waistband, else the top
-    TOP_BAND of its rest shape): it rests on the body, so the fit pulls its matches onto it a
-    second time. Without it a loose robe's fit sat 6-10 cm below the robe's shoulders, and the
-    robe fell that far and slid off them."""
-    from ..waistband import BOTTOM_MAX_UPPER_SHARE, TOP_BAND, WAIST_BAND
-    from ...body.parts import UPPER_PARTS
-
-    part = np.asarray(body.vertex_part24)[np.asarray(body.faces)[face_id, np.argmax(bary, 1)]]
-    y = gv[:, 1]
-    if np.isin(part, UPPER_PARTS).mean() < BOTTOM_MAX_UPPER_SHARE:
-        b = np.nonzero(boundary_vertices(gf, len(gv)))[0]
-        return b[y[b] >= y[b].max() - WAIST_BAND] if len(b) else b
-    return np.nonzero(y >= y.max() - TOP_BAND)[0]
 
 
 def sliver_faces(gv, gf, max_edge: float | None) -> np.ndarray | None:
@@ -303,10 +286,6 @@ class InsideFit:
         L = uniform_laplacian(body.faces, body.V)
         lap = LaplacianPreservationTerm(L=L, rest_norm=np.linalg.norm(L @ body.v_template, axis=1))
         terms = {"c2s": (opt.w_c2s, corr), "lap": (opt.w_lap, lap)}
-        band = _anchor(body, gv, gf, face_id, bary) if opt.w_anchor > 0 else np.zeros(0, np.int64)
-        if len(band) and w[band].sum() > 0:
-            terms["anchor"] = (opt.w_anchor, CorrespondenceTerm(S=S[band], targets=gv[band], weight=w[band],
-                                                                sigma=opt.corres_sigma))
         n_slices = 0
         if opt.w_slices > 0:
             G, Wk = _slice_groups(body, S, w, opt.slice_height, opt.slice_min_points)
