@@ -8,13 +8,12 @@ they were every clipped face of the demo (46 faces, 4-7x the median edge) and of
 garments measured (202-250 faces a garment).
 
 :class:`FaceSamples` places points along every long rest edge (one per median edge length)
-and inside every face with a long edge (its level-n barycentric grid), each a fixed blend of
-at most three vertices. Each substep :class:`FaceContact` projects the points near the body
+and inside faces whose every edge is long (their level-n barycentric grid), each a fixed blend
+of two or three vertices. Each substep :class:`FaceContact` projects the points near the body
 onto it (the same exact closest point over candidate faces as vertex contact) and moves the
 blend's vertices so that the point comes back to ``thickness`` outside (each vertex by the
-weight-averaged move of the points it carries). The part of a push that
-undoes a violation already there at the substep's start gives the cloth no speed, as for
-vertex contact. Metres.
+weight-averaged move of the points it carries). The part of a push that undoes a violation
+already there at the substep's start gives the cloth no speed, as for vertex contact. Metres.
 """
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import SimulationError
-from .collider import SurfaceFrame, full_projection, project
+from .collider import Projection, SurfaceFrame, full_projection, project
 from .contact import BodyContact, interp_T
 from .face_contact import FaceContact
 from .proximity import find_pairs, project_pairs
@@ -202,7 +202,7 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         shift = interp_T(dBsT, topo.faces[pr0.face[fol]], pr0.bary[fol] * wf[fol, None])
     contact.begin_substeps(dBsT)
     if state.face is not None:
-        state.face.begin_frame(_query(start_surf, model.samples.points(x), o, max(band, _FAR)), x,
+        state.face.begin_frame(_sample_query(start_surf, model.samples, x, pr0.dist, o, band), x,
                                band, body_disp / nsub)
     pairs = None
     if model.use_cc:
@@ -362,6 +362,26 @@ def _query(surf: SurfaceFrame, x, opts, max_distance):
     full.cand_sub = sub
     full.cand_sub_d2 = sub_d2
     return full
+
+
+def _sample_query(surf: SurfaceFrame, samples, x, vdist, opts, band: float):
+    """:func:`_query` of the face samples that can be within ``band`` of the body. Distance is
+    1-Lipschitz, so a point p blended from vertices v_k is at least d(v_k) - |p - v_k| away:
+    points whose bound is >= band are out of reach this frame (dist = inf), exactly as a full
+    query would find them (the frame-start query of the far ones was a third of the frame's
+    face-contact cost)."""
+    P = samples.points(x)
+    lower = np.max(vdist[samples.vid] - np.linalg.norm(P[:, None] - x[samples.vid], axis=2), axis=1)
+    near = np.nonzero(lower < band)[0]
+    k = min(_K_SUB, opts.k_candidates)
+    pr = Projection(np.zeros(len(P), np.int64), np.zeros((len(P), 3)), np.zeros((len(P), 3)),
+                    np.full(len(P), np.inf), np.zeros((len(P), 3)))
+    pr.cand_sub = np.zeros((len(P), k), np.int64)
+    if len(near):
+        sub = _query(surf, P[near], opts, max(band, _FAR))
+        pr.dist[near] = sub.dist
+        pr.cand_sub[near] = sub.cand_sub
+    return pr
 
 
 def _dot(a, b):
