@@ -18,7 +18,10 @@ WAIST_COMPLIANCE = 1e-6  # soft hold (m/N): the band follows the body, the cloth
 BOTTOM_MAX_UPPER_SHARE = 0.05
 TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline and shoulders
 #: m: a top's band vertices at most this far from the body when pins bind are held there
-SHOULDER_BIND = 0.02
+#: (0.02 before: the corpus t-shirt bound 34 of its 244 band vertices and slipped off one
+#: shoulder, slid 0.075 on its worse side; at 0.035 it binds 151, slid 0.009; the demo binds
+#: all 152 either way, identical drape)
+SHOULDER_BIND = 0.035
 #: m/N: a shoulder band is held softly, a guide against sliding rather than a seam to the body,
 #: and only upwards (SHOULDER_LIFT_ONLY: it stops the garment sliding down, never pulls it
 #: sideways). Demo t-shirt mean strain / slid / clipped faces: no hold 2.96 % / 0.017 / 0.99 %;
