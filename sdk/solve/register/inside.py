@@ -8,7 +8,8 @@ per-vertex pulls, which would inflate the shape.
 
 The garment only says where the body is under it, so the priors keep the rest a body of the
 proxy's population: a hard-ish shape box and Mahalanobis ball (a loose, short or wide garment
-otherwise inflates the shoulders to |beta| ~ 15), firm joint limits, and every joint whose body
+otherwise inflates the shoulders to |beta| ~ 15), firm joint limits, an upright root (a loose
+robe otherwise lets the body lean back in it), and every joint whose body
 part the garment does not cover held at the rest pose (the optimiser otherwise throws the head
 back or crosses the legs, and the transition then sweeps them through the cloth). A fit that
 still ends outside the population is retried from the mean body with stricter priors; the
