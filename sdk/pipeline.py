@@ -147,7 +147,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     from .progress import as_progress
     from .results import hash_arrays
     from .stages import (METRICS_VERSION, CharacterColliders, DrapeMetrics, Outfit, dressing_metrics, outfit_user_pins,
-                         strain_warnings)
+                         drape_warnings)
 
     opts = options.validate()
     if opts.correspondence == "auto":
@@ -190,7 +190,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
                        [runner.keys[k] for k in (last, "garment_corr", "garment_fit", "character_fit")])
     metrics = dict(cache.derived("metrics", mkey, DrapeMetrics, lambda: DrapeMetrics(dressing_metrics(
         verts, outfit.garments, character, colliders, res["garment_fit"], res["character_fit"], body, gcorr))).values)
-    log.warnings.extend(strain_warnings(metrics, [g.mesh.name for g in outfit.garments]))
+    log.warnings.extend(drape_warnings(metrics, [g.mesh.name for g in outfit.garments]))
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
     return DressResult(garments=list(garments), vertices=verts, character=character, log=log, metrics=metrics,

@@ -431,8 +431,15 @@ METRICS_VERSION = 3
 STRAIN_WARNING = 0.10
 
 
-def strain_warnings(metrics: dict, garment_names) -> list:
-    """One warning per garment whose mean |edge strain| in ``metrics`` exceeds STRAIN_WARNING."""
+#: slid (body heights, the anchor's worse side) above which a drape is reported as slipped: the
+#: corpus judges 0.05 a failure (the long robes whose fitted proxy does not reach their
+#: shoulders end at 0.13-0.21)
+SLID_WARNING = 0.05
+
+
+def drape_warnings(metrics: dict, garment_names) -> list:
+    """One warning per garment whose mean |edge strain| in ``metrics`` exceeds STRAIN_WARNING,
+    and one per garment whose anchor slid more than SLID_WARNING down the body."""
     out = []
     for name in garment_names:
         s = metrics.get(f"{name}.mean_abs_strain")
@@ -440,6 +447,11 @@ def strain_warnings(metrics: dict, garment_names) -> list:
             out.append(f"{name}: mean edge strain {100 * s:.0f} % (the cloth is stretched or compressed far "
                        f"beyond its rest shape): the garment may be too small for this character (try a larger "
                        f"--size or --auto-size) or its rest shape may be wrong")
+        sl = metrics.get(f"{name}.slid")
+        if sl is not None and sl > SLID_WARNING:
+            out.append(f"{name}: slid {sl:.2f} body heights down the body from where it is worn (its waistband, "
+                       f"or its neckline and shoulders, on the worse side): it may be too loose there for this "
+                       f"character (try a smaller --size), or pin it (--pin)")
     return out
 
 

@@ -237,10 +237,12 @@ def test_strain_without_seam_bridges():
     assert metrics.strain_stats(sewn, V, E)["mean_abs"] > 0.01
 
 
-def test_over_stretched_drapes_are_reported():
-    from sdk.stages import STRAIN_WARNING, strain_warnings
+def test_over_stretched_and_slipped_drapes_are_reported():
+    from sdk.stages import SLID_WARNING, STRAIN_WARNING, drape_warnings
 
     m = {"shirt.mean_abs_strain": 0.03, "shorts.mean_abs_strain": 0.24, "hat.mean_abs_strain": None}
-    w = strain_warnings(m, ["shirt", "shorts", "hat"])
+    w = drape_warnings(m, ["shirt", "shorts", "hat"])
     assert len(w) == 1 and w[0].startswith("shorts: mean edge strain 24 %") and "--size" in w[0]
-    assert strain_warnings({"a.mean_abs_strain": STRAIN_WARNING}, ["a"]) == []
+    assert drape_warnings({"a.mean_abs_strain": STRAIN_WARNING, "a.slid": SLID_WARNING}, ["a"]) == []
+    w = drape_warnings({"robe.mean_abs_strain": 0.02, "robe.slid": 0.18, "hat.slid": None}, ["robe", "hat"])
+    assert len(w) == 1 and w[0].startswith("robe: slid 0.18 body heights") and "--pin" in w[0]
