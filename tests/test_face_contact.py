@@ -83,8 +83,8 @@ def test_a_patch_lying_on_its_garment_is_tacked_on():
     piece = np.zeros(len(v), np.int64)
     piece[len(sv):] = 1
     assert len(pairs) == 16 and np.all(piece[pairs[:, 0]] != piece[pairs[:, 1]])
-    body = BodySequence.static(*_arm(), 20)
-    body = BodySequence.static(body.vertices[0] + [0.0, 0.0, -1.0], body.faces, 20)   # far away
+    cv, cf = _arm()
+    body = BodySequence.static(cv + [0.0, 0.0, -1.0], cf, 20)        # a body far away
     top = np.nonzero(sv[:, 1] > 0.099)[0]
     drop = {}
     for k in (0.0, 1.5):
