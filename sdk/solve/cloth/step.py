@@ -367,9 +367,11 @@ def _query(surf: SurfaceFrame, x, opts, max_distance):
 def _sample_query(surf: SurfaceFrame, samples, x, vdist, opts, band: float):
     """:func:`_query` of the face samples that can be within ``band`` of the body. Distance is
     1-Lipschitz, so a point p blended from vertices v_k is at least d(v_k) - |p - v_k| away:
-    points whose bound is >= band are out of reach this frame (dist = inf), exactly as a full
-    query would find them (the frame-start query of the far ones was a third of the frame's
-    face-contact cost)."""
+    points whose bound is >= band are out of reach this frame (dist = inf). The frame-start
+    query of the far ones was a third of the frame's face-contact cost. The same answer as a
+    full query wherever the projection's sign is right (the demo: bit-identical); a far point
+    that the field's sign calls inside (thin parts, coarse fields) is not queried, so not
+    pushed (corpus flared skirt: strain 1.31 -> 1.48 %; on a thin robot poke 78 -> 7.6 mm)."""
     P = samples.points(x)
     lower = np.max(vdist[samples.vid] - np.linalg.norm(P[:, None] - x[samples.vid], axis=2), axis=1)
     near = np.nonzero(lower < band)[0]
