@@ -184,13 +184,13 @@ def tack_pairs(rest, faces, face_piece, face_layer, radius: float):
     corpus t-shirt's main piece, whose neck hole the collar covers, slid off the shoulders)."""
     from scipy.spatial import cKDTree
 
+    from ..register.geom import boundary_vertices
+
     F = np.asarray(faces, np.int64)
     N = len(rest)
     vp = vertex_from_faces(face_piece, F, N, fill=-1)
     vl = vertex_from_faces(face_layer, F, N, fill=-1)
-    he = np.sort(np.stack([F, np.roll(F, -1, axis=1)], -1).reshape(-1, 2), axis=1)
-    e, cnt = np.unique(he, axis=0, return_counts=True)
-    bnd = np.unique(e[cnt == 1])
+    bnd = np.nonzero(boundary_vertices(F, N))[0]
     if len(bnd) == 0 or len(np.unique(vp[vp >= 0])) < 2:
         return np.zeros((0, 2), np.int64)
     k = 8
