@@ -36,11 +36,16 @@ def _arm():
     return cv * [1.0, R, R], cf
 
 
+def _rest_lengths(v, f):
+    """(edges, their lengths, each face's three edge lengths), as the solver hands them over."""
+    e, he = unique_edges(f)
+    L = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    return e, L, L[he].reshape(-1, 3)
+
+
 def test_samples_sit_on_long_edges_and_faces_only():
     v, f = _sheet_with_a_long_column()
-    e, _ = unique_edges(f)
-    L = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    s = FaceSamples.build(f, e, L)
+    s = FaceSamples.build(f, *_rest_lengths(v, f))
     np.testing.assert_allclose(s.w.sum(1), 1.0)
     # every sample lies inside the 6 cm column (|z| < 3 cm), none at a vertex
     P = s.points(v)
@@ -48,8 +53,7 @@ def test_samples_sit_on_long_edges_and_faces_only():
     assert np.all(s.w.max(1) < 1.0)
     # a uniform sheet has no long edge: nothing to sample
     gv, gf = grid_sheet(10, 0.3)
-    ge, _ = unique_edges(gf)
-    assert FaceSamples.build(gf, ge, np.linalg.norm(gv[ge[:, 0]] - gv[ge[:, 1]], axis=1)) is None
+    assert FaceSamples.build(gf, *_rest_lengths(gv, gf)) is None
 
 
 def test_long_faces_do_not_cut_through_a_limb():

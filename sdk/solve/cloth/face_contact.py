@@ -37,9 +37,11 @@ class FaceSamples:
     w: np.ndarray
 
     @classmethod
-    def build(cls, faces, edges, rest_lengths, factor: float = LONG_EDGE_FACTOR) -> "FaceSamples | None":
-        """Samples of the long edges (rest length > ``factor`` x median) and of the faces that
-        have one; None when there are none. faces (F,3), edges (E,2) sorted pairs, rest (E,) m."""
+    def build(cls, faces, edges, rest_lengths, face_lengths,
+              factor: float = LONG_EDGE_FACTOR) -> "FaceSamples | None":
+        """Samples of the long edges (rest length > ``factor`` x median) and of the faces whose
+        every edge is long; None when there are none. faces (F,3), edges (E,2) sorted pairs,
+        rest_lengths (E,) m, face_lengths (F,3) m: the rest length of each face's edges."""
         L = np.asarray(rest_lengths, np.float64)
         if factor <= 0 or len(L) == 0:
             return None
@@ -59,7 +61,7 @@ class FaceSamples:
         # inside faces whose every edge is long (a sliver's inside is never farther from its
         # long edges than its short edge): the interior of the face's level-n grid
         f = np.asarray(faces, np.int64)
-        Lmin, Lmax = _face_rest_range(f, edges, L)
+        Lmin, Lmax = face_lengths.min(1), face_lengths.max(1)
         lf = np.nonzero(Lmin > factor * med)[0]
         nf = np.minimum(np.ceil(Lmax[lf] / (EDGE_SPACING * med)).astype(np.int64), _MAX_LEVEL)
         for k in np.unique(nf[nf > 2]):                 # loop over levels (<= _MAX_LEVEL)
@@ -80,18 +82,6 @@ class FaceSamples:
         """Sample positions (S,3) (or of ``rows``) for cloth positions x (N,3)."""
         vid, w = (self.vid, self.w) if rows is None else (self.vid[rows], self.w[rows])
         return (x[vid] * w[:, :, None]).sum(1)
-
-
-def _face_rest_range(faces, edges, L):
-    """Shortest and longest rest edge (F,), (F,) of each face, looked up in the edge list."""
-    N = int(max(faces.max(), edges.max())) + 1
-    ek = edges[:, 0] * N + edges[:, 1]
-    order = np.argsort(ek)
-    fe = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 3, 2), axis=2)
-    q = fe[:, :, 0] * N + fe[:, :, 1]
-    pos = order[np.clip(np.searchsorted(ek, q, sorter=order), 0, len(ek) - 1)]
-    Lf = np.where(ek[pos] == q, L[pos], 0.0)
-    return Lf.min(1), Lf.max(1)
 
 
 class FaceContact:

@@ -316,6 +316,7 @@ class _Garment:
     stretch: StretchSet
     bend: BendSet
     tacks: StretchSet | None   # distance constraints where separate pieces touch at rest
+    samples: FaceSamples | None  # contact points between the corners of long faces
     n_pieces: int
     n_layers: int
     piece_mass: np.ndarray
@@ -441,8 +442,9 @@ def _setup_garment(x0, faces, rest, opts: ClothOptions, face_piece, face_layer, 
             tacks = StretchSet(tp, np.linalg.norm(rest[tp[:, 0]] - rest[tp[:, 1]], axis=1), a, a, N,
                                opts.method, opts.relaxation)
 
+    samples = FaceSamples.build(f, stretch.edges, stretch.rest, L[he_edge].reshape(-1, 3), opts.face_samples)
     return _Garment(f, fp.astype(np.int64), fl, vertex_from_faces(fp, f, N),
-                    vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend, tacks,
+                    vertex_from_faces(fl, f, N), rest, w, damping, mu_s, mu_k, stretch, bend, tacks, samples,
                     n_pieces, int(len(np.unique(fl))),
                     np.bincount(fp, weights=area * per_face["density"], minlength=n_pieces))
 
@@ -557,7 +559,6 @@ class ClothModel:
     sdf_s: float = 0.0
     pin_compliance: np.ndarray | None = None
     pin_lift: np.ndarray | None = None
-    samples: FaceSamples | None = None
 
 
 def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
@@ -597,8 +598,7 @@ def build_model(garment_verts, faces, rest_verts, body_sequence: BodySequence,
     return ClothModel(opts, x0, faces_in, rest_in, rest_triangles, body_sequence, G, resize, w,
                       w > 0, hard, pins, pin_idx, pin_tg, proxy_topo, char_topo, use_cc,
                       1.0 / opts.fps, np.asarray(opts.gravity, dtype=np.float64),
-                      time.perf_counter() - t_start, tm_sdf, *_pin_hold(pins, pin_idx),
-                      FaceSamples.build(G.faces, G.stretch.edges, G.stretch.rest, opts.face_samples))
+                      time.perf_counter() - t_start, tm_sdf, *_pin_hold(pins, pin_idx))
 
 
 def _pin_hold(pins: Pins | None, pin_idx):
@@ -692,7 +692,7 @@ def finish(model: ClothModel, state: ClothState, total_s: float | None = None) -
                 resize=model.resize.tolist(), projections=int(state.projections),
                 candidate_refreshes=int(contact.n_refresh), contact_tests=int(contact.n_tests),
                 full_contact_tests=int(contact.n_full_total),
-                face_samples=len(model.samples) if model.samples is not None else 0,
+                face_samples=len(G.samples) if G.samples is not None else 0,
                 face_sample_tests=int(state.face.n_tests) if state.face is not None else 0,
                 face_sample_pushes=int(state.face.n_pushes) if state.face is not None else 0,
                 settled_substeps_skipped=int(state.settled_substeps_skipped),

@@ -92,8 +92,8 @@ def init_state(model: "ClothModel") -> ClothState:
     o = model.opts
     contact = BodyContact(o, model.garment.mu_s, model.garment.mu_k, model.free, _K_SUB, o.k_near)
     tm = dict(setup=model.setup_s, character_sdf=model.sdf_s, **{k: 0.0 for k in TIMING_NAMES})
-    face = (FaceContact(model.samples, o.face_thickness, o.max_pushout, model.free)
-            if model.samples is not None else None)
+    samples = model.garment.samples
+    face = FaceContact(samples, o.face_thickness, o.max_pushout, model.free) if samples is not None else None
     return ClothState(x=model.x0.copy(), v=np.zeros_like(model.x0), contact=contact,
                       stats={k: np.zeros(T) for k in STAT_NAMES}, timings=tm,
                       pin_targets=model.pin_targets, prev_topo=topo, prev_body=B,
@@ -202,7 +202,7 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         shift = interp_T(dBsT, topo.faces[pr0.face[fol]], pr0.bary[fol] * wf[fol, None])
     contact.begin_substeps(dBsT)
     if state.face is not None:
-        state.face.begin_frame(_sample_query(start_surf, model.samples, x, pr0.dist, o, band), x,
+        state.face.begin_frame(_sample_query(start_surf, G.samples, x, pr0.dist, o, band), x,
                                band, body_disp / nsub)
     pairs = None
     if model.use_cc:
