@@ -263,11 +263,13 @@ def side_stages(scope: str, assets, opts) -> tuple[dict, dict]:
 
     inp = (graph.Inputs.make(Outfit.combine(assets), None, body, opts) if scope == "garment"
            else graph.Inputs.make(None, assets, body, opts))
-    r = graph.Runner(inp, cache, [s for s in graph.GRAPH if s.scope == scope])
+    # a turned character's stages run on it turned to +z ("auto" facing), as the pair's will
+    r, _ = graph.facing_runner(inp, cache, [s for s in graph.GRAPH if s.scope == scope])
     res = r.run()
     if scope == "character" and opts.character_frames > 0:
         res["character_sdf"] = r.get("character_sdf")
-    return {(n, r.keys[n]): v for n, v in res.items()}, _log_dict(log)
+    facing = {k: v for k, v in cache.memory.items() if k[0] == "facing"}   # the pair reads it, not measures again
+    return {**facing, **{(n, r.keys[n]): v for n, v in res.items()}}, _log_dict(log)
 
 
 def _outfit(spec: dict, ctx: Context):

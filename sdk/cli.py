@@ -235,9 +235,10 @@ def _add_output_options(q, output_required: bool = True) -> None:
     q.add_argument("--correspondence", default="auto", choices=["auto", "nearest"],
                    help="'nearest': nearest-point projection onto the proxy instead of the networks "
                         "(the baseline, named as such in the result)")
-    q.add_argument("--facing", default="check", choices=["check", "as-given"],
-                   help="'check' (default): a character measured as turned away from +z is refused; "
-                        "'as-given': you vouch that it faces +z (skips the check)")
+    q.add_argument("--facing", default="auto", choices=["auto", "check", "as-given"],
+                   help="'auto' (default): a character measured as turned away from +z (by 90, 180 or 270 "
+                        "degrees) is dressed turned to +z and the drape turned back; 'check': such a character "
+                        "is refused; 'as-given': you vouch that it faces +z (skips the measurement)")
     q.add_argument("--pin", action="append", metavar="SOURCE",
                    help="vertices that ride on the body where they start (repeatable; SOURCE: group or "
                         "material name, @FILE of vertex indices, color:R,G,B)")

@@ -16,6 +16,16 @@ from scipy.spatial import cKDTree
 _FLAT = 1e-12
 
 
+def turned_y(v, yaw_deg: float):
+    """Points (N,3) turned ``yaw_deg`` about the vertical (y) axis through the origin, +z towards
+    +x. Multiples of 90 degrees turn exactly (a permutation with signs), so turning a character
+    there and back gives its vertices bit for bit."""
+    a = np.radians(yaw_deg)
+    c, s = (float(round(np.cos(a))), float(round(np.sin(a)))) if yaw_deg % 90 == 0 else (np.cos(a), np.sin(a))
+    R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return np.asarray(v, np.float64) @ R.T
+
+
 def _dot3(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 

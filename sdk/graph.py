@@ -183,7 +183,8 @@ def _garment_corr_options():
 def _body_corr_options(inp):
     from .correspond.body_to_proxy import BodyCorrOptions
 
-    return BodyCorrOptions(check_facing=_dress(inp).facing == "check")
+    # "auto" measures like "check" (same key): facing_runner turns a character the check refuses
+    return BodyCorrOptions(check_facing=_dress(inp).facing != "as_given")
 
 
 def _humanoid_constants() -> dict:
@@ -299,6 +300,48 @@ class Runner:
             if not s.lazy:
                 self.get(s.name)
         return dict(self._results)
+
+
+@dataclass
+class CharacterFacing:
+    """The character's measured facing: ``yaw_deg`` about the vertical axis (degrees, +z towards
+    +x; a multiple of 90, 0 = faces +z as the SDK expects)."""
+
+    yaw_deg: float
+
+
+def facing_runner(inp: Inputs, cache, stages=None) -> tuple[Runner, float]:
+    """The runner of ``inp``'s plan and the character's yaw (degrees) it corrected.
+
+    With ``options.facing == "auto"`` a character that the body stage measures as turned about
+    the vertical axis (it refuses it with CharacterFacingError) is run turned to face +z: the
+    runner's inputs hold the turned character, and the caller turns the drape back by the
+    returned yaw. The measured yaw is kept (in memory and on disk) under the body stage's key of
+    the character as given, so a resize or a second garment does not measure it again. Other
+    modes, and a character that faces +z, run as given (yaw 0); the body stage that measured it
+    is then already resolved in the returned runner."""
+    from dataclasses import replace
+
+    from .errors import CharacterFacingError
+    from .geometry import turned_y
+
+    runner = Runner(inp, cache, stages)
+    if _dress(inp).facing != "auto" or inp.character is None:
+        return runner, 0.0
+
+    def measure():
+        try:
+            runner.get("body_corr")
+        except CharacterFacingError as e:
+            return CharacterFacing(float(e.yaw_deg))
+        return CharacterFacing(0.0)
+
+    yaw = cache.derived("facing", runner.keys["body_corr"], CharacterFacing, measure).yaw_deg
+    if yaw == 0:
+        return runner, 0.0
+    ch = inp.character
+    turned = replace(ch, mesh=ch.mesh.with_vertices(turned_y(ch.vertices, -yaw)))
+    return Runner(replace(inp, character=turned), cache, stages), yaw
 
 
 class _Deps(Mapping):

@@ -32,6 +32,7 @@ from .io import save_mesh, write_bytes_atomic, write_text_atomic
 from .io.gltf_write import GltfBuilder, read_source, simple_material, split_seams, uv_to_gltf
 from .io.mtl import obj_material_library
 from .io.paths import check_not_input, check_writable_dir
+from .geometry import turned_y
 from .mesh import vertex_normals
 from .preview import BODY_RGB, GARMENT_RGB, preview_sheet, save_png
 from .rig import GarmentSkin, dense_weights, transfer_weights, unskin
@@ -108,7 +109,8 @@ def rig_garments(result) -> Rig:
         T = np.diag(np.append(np.asarray(fit.s, np.float64), 1.0)) @ np.asarray(out.transforms, np.float64)
         T[:, :3, 3] += fit.transl
         F = np.eye(4)
-        F[:3, :3] = frame.R.T / frame.scale
+        # the fit is in the frame the stages saw: the character turned to +z (DressResult.facing_yaw_deg)
+        F[:3, :3] = frame.R.T / frame.scale @ turned_y(np.eye(3), result.facing_yaw_deg).T
         world = _rigid_frames(F @ T)
         skeleton = {"names": list(body.joint_names), "parents": np.asarray(body.parents), "world": world}
         mats = world @ np.linalg.inv(world).astype(np.float32)

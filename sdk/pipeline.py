@@ -28,6 +28,9 @@ def frame_limits(name: str) -> tuple[int, int]:
     return int(p["minimum"]), int(p["maximum"])
 
 
+FACINGS = ("auto", "check", "as_given")
+
+
 @dataclass
 class DressOptions:
     """Options of :func:`dress` (all JSON-able).
@@ -40,9 +43,10 @@ class DressOptions:
     correspondence: "auto" (the networks; a missing model file falls back to nearest-point
     projection, named in the result's fallbacks) or "nearest" (force that baseline).
     quality: cloth solver effort, "draft" (about half the work), "standard", "high".
-    facing: "check" (a character measured as turned away from +z is refused with
-    CharacterFacingError) or "as_given" (the caller vouches that it faces +z: no check; for the
-    rare character the measurement gets wrong).
+    facing: "auto" (a character measured as turned away from +z by a multiple of 90 degrees is
+    dressed turned to face +z and the drape turned back; the result's warnings say so), "check"
+    (such a character is refused with CharacterFacingError) or "as_given" (the caller vouches
+    that it faces +z: no measurement; for the rare character the measurement gets wrong).
     """
 
     size: object = None
@@ -55,7 +59,7 @@ class DressOptions:
     seed: int = 0
     quality: str = "standard"
     correspondence: str = "auto"
-    facing: str = "check"
+    facing: str = "auto"
 
     def validate(self) -> "DressOptions":
         for name in ("frames", "static_frames"):
@@ -67,8 +71,8 @@ class DressOptions:
             raise OptionsError("options.character_frames: must be an integer in [0, frames + static_frames]")
         if self.correspondence not in ("auto", "nearest"):
             raise OptionsError(f"options.correspondence: must be 'auto' or 'nearest', got {self.correspondence!r}")
-        if self.facing not in ("check", "as_given"):
-            raise OptionsError(f"options.facing: must be 'check' or 'as_given', got {self.facing!r}")
+        if self.facing not in FACINGS:
+            raise OptionsError(f"options.facing: must be one of {', '.join(FACINGS)}, got {self.facing!r}")
         if self.quality not in ("draft", "standard", "high"):
             raise OptionsError(f"options.quality: must be draft, standard or high, got {self.quality!r}")
         if isinstance(self.material, str):
@@ -95,11 +99,16 @@ class DressResult:
     """What :func:`dress` returns.
 
     garments: the input garments (their meshes keep topology, order, UVs and groups);
-    vertices: dressed positions per garment (N_i,3), internal frame (metres, y-up);
+    vertices: dressed positions per garment (N_i,3), internal frame (metres, y-up), on
+    ``character`` as given;
     character: the input character; log: per-stage timings, cache hits, keys, fallbacks;
     metrics: interpenetration ratio against the character, strain, etc.;
     garment_corr, garment_fit, body_corr, character_fit, cloth: the stage results;
     cloth_key: the cloth result's cache key; body: the proxy body; options: the options used.
+    facing_yaw_deg: the character's turn about the vertical axis that ``options.facing="auto"``
+    corrected (degrees, +z towards +x; 0 when it faces +z): the stages (body_corr,
+    character_fit, cloth) ran on the character turned by -facing_yaw_deg, so their results are
+    in that frame; ``vertices`` are turned back.
     """
 
     garments: list
@@ -115,6 +124,7 @@ class DressResult:
     cloth_key: str
     body: object
     options: DressOptions
+    facing_yaw_deg: float = 0.0
     # stage results of this process ((stage, key) -> result): a resize reuses them without a disk cache
     memory: dict = field(default_factory=dict, repr=False)
 
@@ -130,7 +140,8 @@ class DressResult:
                 "garments": [g.mesh.source or g.mesh.name for g in self.garments],
                 "outputs": outputs or {}, "timings_s": {k: round(v, 3) for k, v in self.log.timings_s.items()},
                 "cache": dict(self.log.cache), "metrics": self.metrics,
-                "fallbacks": list(self.log.fallbacks) + list(fallbacks), "warnings": list(self.log.warnings)}
+                "fallbacks": list(self.log.fallbacks) + list(fallbacks), "warnings": list(self.log.warnings),
+                "character_facing_yaw_deg": self.facing_yaw_deg}
 
 
 def run_stages(garments: list, character: Character, options: DressOptions, body=None,
@@ -144,6 +155,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     progress: a callback taking event dicts, or a :class:`sdk.progress.Progress` (see there).
     """
     from . import graph
+    from .geometry import turned_y
     from .progress import as_progress
     from .results import hash_arrays
     from .stages import (METRICS_VERSION, CharacterColliders, DrapeMetrics, Outfit, dressing_metrics, outfit_user_pins,
@@ -163,8 +175,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     t_all = time.perf_counter()
     outfit = Outfit.combine(garments)
     outfit_user_pins(outfit)  # resolved before any stage runs, so a bad pin fails fast
-    inp = graph.Inputs.make(outfit, character, body, opts, resize_from)
-    runner = graph.Runner(inp, cache)
+    runner, yaw = graph.facing_runner(graph.Inputs.make(outfit, character, body, opts, resize_from), cache)
+    seen = runner.inp.character   # the character the stages see (turned to +z when yaw != 0)
     res = runner.run()
     last = "cloth_resize" if resize_from is not None else "cloth"
     gcorr, bcorr, cloth = res["garment_corr"], res["body_corr"], res[last]
@@ -172,6 +184,10 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
         if corr.method != "network" and opts.correspondence == "auto":
             log.fallbacks.append(f"{what} correspondence: {corr.method}")
     log.warnings.extend(res["garment_fit"].warnings())   # an implausible inside fit is never silent
+    if yaw:
+        log.warnings.append(f"character measured as turned {yaw:.0f} degrees about the vertical axis from +z: "
+                            f"dressed turned to face +z and the drape turned back (if it does face +z, the "
+                            f"measurement is wrong: pass --facing as-given, DressOptions.facing='as_given')")
     if (bcorr.facing_residuals or {}).get("undetermined"):
         log.warnings.append("character facing could not be measured (the body network does not recognise it "
                             "well enough); taken as given (+z): check that the garment is not on backwards")
@@ -183,20 +199,22 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     log.timings_s["total"] = time.perf_counter() - t_all
     verts = outfit.split(cloth.vertices)
     # the character's inside tester is shared by the metrics of every garment dressed on it
-    colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(character))
+    colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(seen))
     # the metrics (seconds of inside tests on a 6k-vertex garment) are a pure function of the
     # drape, the fits and the character: cached under a key derived from those stages' keys
     mkey = hash_arrays("metrics", METRICS_VERSION, __version__,
                        [runner.keys[k] for k in (last, "garment_corr", "garment_fit", "character_fit")])
     metrics = dict(cache.derived("metrics", mkey, DrapeMetrics, lambda: DrapeMetrics(dressing_metrics(
-        verts, outfit.garments, character, colliders, res["garment_fit"], res["character_fit"], body, gcorr))).values)
+        verts, outfit.garments, seen, colliders, res["garment_fit"], res["character_fit"], body, gcorr))).values)
     log.warnings.extend(drape_warnings(metrics, [g.mesh.name for g in outfit.garments]))
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
+    if yaw:
+        verts = [turned_y(v, yaw) for v in verts]
     return DressResult(garments=list(garments), vertices=verts, character=character, log=log, metrics=metrics,
                        garment_corr=gcorr, garment_fit=res["garment_fit"], body_corr=bcorr,
                        character_fit=res["character_fit"], cloth=cloth, cloth_key=runner.keys[last], body=body,
-                       options=opts, memory=cache.memory)
+                       options=opts, facing_yaw_deg=yaw, memory=cache.memory)
 
 
 def _as_garments(garments) -> list:

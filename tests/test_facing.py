@@ -1,6 +1,8 @@
 """A character turned about the vertical axis is never dressed silently backwards (issue 11):
-its facing is measured from a hint-free pass of the body network, small turns are dressed as
-usual, larger ones refused with a typed error naming the direction it faces."""
+its facing is measured from the body network told each of four facings, small turns are dressed
+as usual, larger ones refused by the body stage with a typed error naming the direction it
+faces (the pipeline's default "auto" facing then dresses the character turned to +z: see
+test_pipeline)."""
 from __future__ import annotations
 
 import re

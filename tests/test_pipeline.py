@@ -96,6 +96,36 @@ def test_warm_run_hits_every_stage(run, monkeypatch):
     assert again.metrics == res.metrics
 
 
+def test_a_character_facing_away_is_dressed_turned_and_turned_back(run):
+    """facing "auto" (the default): the demo character turned 180 degrees about the vertical axis
+    is measured as turned, dressed turned to face +z (the run's own stages, from the cache: only
+    the measurement runs) and its drape turned back, so it is exactly the run's drape turned.
+    Without a character skin the garments are bound to the proxy's skeleton: it turns too.
+    "check" refuses the same character."""
+    from dataclasses import replace
+
+    from sdk.errors import CharacterFacingError
+    from sdk.geometry import turned_y
+    from sdk.outputs import rig_garments
+
+    res, _, opts = run
+    ch = res.character
+    unskinned = replace(ch, mesh=replace(ch.mesh, skin=None))
+    turned = replace(ch, mesh=replace(ch.mesh.with_vertices(turned_y(ch.vertices, 180)), skin=None))
+    r = sdk.dress(DEMO_GARMENT, turned, opts)
+    assert r.facing_yaw_deg == 180 and any("turned 180 degrees" in w for w in r.log.warnings)
+    assert r.log.cache["cloth"] == "hit" and r.manifest()["character_facing_yaw_deg"] == 180
+    np.testing.assert_array_equal(r.vertices[0], turned_y(res.vertices[0], 180))
+    assert r.metrics == res.metrics
+    a = rig_garments(r).skeleton["world"]
+    b = rig_garments(replace(res, character=unskinned)).skeleton["world"]
+    np.testing.assert_allclose(a[:, :3, 3], ch.mesh.frame.to_file(turned_y(ch.mesh.frame.to_internal(b[:, :3, 3]), 180)),
+                               atol=1e-9)
+    assert sdk.resize(r, 1.05).log.cache["body_corr"] == "hit"   # the measured facing is reused
+    with pytest.raises(CharacterFacingError, match="faces -z"):
+        sdk.dress(DEMO_GARMENT, turned, replace(opts, facing="check"))
+
+
 def test_cli_dress_json_is_a_valid_result(run, tmp_path, capsys):
     """`luiviton dress --json` on the module's warm cache: every stage a hit, a schema-valid
     manifest on stdout, the files it names on disk."""
