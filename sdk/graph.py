@@ -135,9 +135,10 @@ def _cloth_options(inp) -> st.ClothStageOptions:
 
 
 def _cloth_constants() -> dict:
-    from .solve import sewing, waistband
+    from .solve import sewing, transition, waistband
 
     return {"quality": st.QUALITY, "sew_frames": sewing.SEW_FRAMES,
+            "cover": [transition.COVER_MARGIN, transition.COVER_FRAMES, transition.COVER_REACH, transition.COVER_SMOOTH],
             "raise_arms_max_arm_share": sewing.RAISE_ARMS_MAX_ARM_SHARE, "waist_band": waistband.WAIST_BAND,
             "waist_compliance": waistband.WAIST_COMPLIANCE,
             "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
@@ -236,7 +237,7 @@ CHARACTER_SDF = Stage(
     run=lambda inp, deps, o: st.CharacterSDF.build(inp.character, o.voxel),
     options=lambda inp: st.SDFStageOptions(), reads=_character_mesh, reads_body=False, lazy=True)
 CLOTH = Stage(
-    "cloth", 5, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth", 6, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp),
     files=_materials_files, constants=_cloth_constants)

@@ -381,7 +381,7 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     around the body before it starts to move. ``sdf``: a function returning the character's
     :class:`CharacterSDF` (called only when frames collide with the character).
     """
-    from .solve.transition import make_transition, rigid_alignment
+    from .solve.transition import cover_character, make_transition, rigid_alignment
 
     start, x0 = gfit.params(), scene.outfit.vertices
     if not len(outfit_user_pins(scene.outfit)[1]):   # "fix" pins keep the garment file's frame
@@ -390,9 +390,9 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
     raised = scene.box_mesh and gcorr is not None and arm_coverage(gcorr, body) < RAISE_ARMS_MAX_ARM_SHARE
     if raised:
         start = sewing_pose(body, start)
-    seq = make_transition(body, start, cfit.params(), n_transition=opts.frames, n_static=opts.static_frames,
-                          character_vertices=character.vertices, character_faces=character.faces,
-                          character_frames=opts.character_frames)
+    seq = cover_character(make_transition(body, start, cfit.params(), n_transition=opts.frames,
+                                          n_static=opts.static_frames, character_vertices=character.vertices,
+                                          character_faces=character.faces, character_frames=opts.character_frames))
     if sdf is not None and seq.character_frames > 0:
         seq.character_sdf = sdf().grid()
     sew = SEW_FRAMES if scene.box_mesh else 0

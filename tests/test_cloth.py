@@ -302,6 +302,49 @@ def test_character_mesh_collider_for_last_frames():
     assert r.stats["penetrations"][-1] == 0
 
 
+def test_cover_encloses_what_stands_out_of_the_proxy():
+    """cover_offsets grows a sphere proxy over a box whose corners stand 6.5 cm out of it: every
+    box vertex ends inside the grown proxy; a box well inside gets no offset at all; the
+    sequence grows in over COVER_FRAMES frames before the switch and stays grown."""
+    from sdk.geometry import InsideTester
+    from sdk.solve.transition import COVER_FRAMES, COVER_MARGIN, cover_character, cover_offsets
+
+    sv, sf = icosphere(3, 0.1)
+    box = trimesh.creation.box((0.19, 0.19, 0.19))
+    bv, bf = np.asarray(box.vertices), np.asarray(box.faces)
+    d = cover_offsets(sv, sf, bv, bf)
+    assert InsideTester.build(sv + d, sf)(bv).all()
+    assert np.linalg.norm(d, axis=1).max() < 0.0645 + 4 * COVER_MARGIN
+    assert not cover_offsets(sv, sf, 0.3 * bv, bf).any()
+    seq = BodySequence(np.repeat(sv[None], 20, 0), sf, character_vertices=bv, character_faces=bf,
+                       character_frames=6)
+    grown = cover_character(seq).vertices - seq.vertices
+    first = 20 - 6 - COVER_FRAMES
+    assert not grown[:first].any()
+    np.testing.assert_allclose(grown[first], d / COVER_FRAMES)
+    np.testing.assert_allclose(grown[14:], np.broadcast_to(d, (6,) + d.shape))
+    plain = BodySequence(np.repeat(sv[None], 20, 0), sf)
+    assert cover_character(plain) is plain
+
+
+def test_cover_keeps_the_cloth_out_of_a_part_the_proxy_misses():
+    """The scene of test_character_mesh_collider_for_last_frames with the proxy covering the
+    box part first: the cloth is no longer inside the character when the collider switches."""
+    from sdk.solve.transition import cover_character
+
+    sv, sf = icosphere(3, 0.2)
+    cs_v, cs_f = icosphere(2, 0.203)
+    box = trimesh.creation.box((0.12, 0.05, 0.12))
+    cv = np.concatenate([cs_v, np.asarray(box.vertices) + [0, 0.2, 0]])
+    cf = np.concatenate([cs_f, box.faces + len(cs_v), cs_f[:30, ::-1]])
+    v, f = grid_sheet(21, 0.7, y=0.205)
+    body = cover_character(BodySequence(np.repeat(sv[None], 30, 0), sf, character_vertices=cv,
+                                        character_faces=cf, character_frames=12))
+    r = simulate(v, f, v, body, ClothOptions(**FAST, keep_frames=True))
+    assert metrics.interpenetration_ratio(r.frames[17], cv, cf) < 0.002
+    assert metrics.interpenetration_ratio(r.vertices, cv, cf) == 0.0
+
+
 def test_fast_thin_limb_does_not_tunnel():
     # a 3 cm bar lifts a draped cloth by 40 cm in 6 frames (2 m/s)
     bv, bf = capped_cylinder(0.015, -0.5, 0.5, 16, 8, axis=0)

@@ -10,12 +10,23 @@ holds surface vertices per frame and is what :func:`sdk.solve.cloth.simulate` co
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import OptionsError, InvalidMeshError
+
+#: m: the proxy grows this far beyond the character's surface where it covers it
+#: (cover_character). Measured on the captured GR3 shorts / GR2 shirt / demo scenes: 3 and 5 mm
+#: (and 2 or 5 smoothing passes) agree within the scenes' run-to-run spread.
+COVER_MARGIN = 0.003
+#: frames over which the cover grows in, just before the collider switches to the character
+COVER_FRAMES = 4
+#: m: character points farther outside the proxy than this are not a bulge of the body the
+#: proxy missed (a prop, a far-out accessory): the cover leaves them alone
+COVER_REACH = 0.10
+COVER_SMOOTH = 2   # passes that spread each proxy vertex's offset to its neighbours (max-mean)
 
 
 def smoothstep(t: np.ndarray) -> np.ndarray:
@@ -240,3 +251,57 @@ def rigid_alignment(body, start: dict, end: dict) -> tuple[dict, RigidAlignment]
     pose[0] = p1[0]
     aligned = dict(start, pose=pose, betas=b0, transl=t0 + (c1 - c0), displacement=None, scale=None)
     return aligned, RigidAlignment(R, c0, c1)
+
+
+def cover_offsets(proxy_vertices, proxy_faces, character_vertices, character_faces,
+                  margin: float = COVER_MARGIN, reach: float = COVER_REACH,
+                  smooth: int = COVER_SMOOTH) -> np.ndarray:
+    """(V,3) m outward offsets of the proxy's vertices (along their normals) that put the
+    character's vertices and face centres at least ``margin`` inside the proxy: each character
+    point outside the proxy by s (along the normal of its closest proxy face, s <= ``reach``)
+    lifts that face's three corners by s + margin; ``smooth`` max-mean passes then spread each
+    lift to the neighbours so the grown surface has no single-vertex spikes."""
+    import scipy.sparse as sp
+
+    from ..geometry import SurfaceIndex
+    from ..mesh import face_normals, vertex_normals
+
+    P, PF = np.asarray(proxy_vertices, np.float64), np.asarray(proxy_faces, np.int64)
+    C, CF = np.asarray(character_vertices, np.float64), np.asarray(character_faces, np.int64)
+    S = np.concatenate([C, C[CF].mean(axis=1)])
+    _, q, face, _ = SurfaceIndex.build(P, PF).query(S)
+    n = face_normals(P, PF)[face]
+    out = np.einsum("ij,ij->i", S - q, n) / np.maximum(np.linalg.norm(n, axis=1), 1e-30)
+    lift = np.where(out <= reach, out + margin, 0.0)
+    o = np.zeros(len(P))
+    for j in range(3):
+        np.maximum.at(o, PF[face, j], lift)
+    e = np.concatenate([PF[:, [0, 1]], PF[:, [1, 2]], PF[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                      shape=(len(P), len(P))).tocsr()
+    A.data[:] = 1.0
+    A = sp.diags(1.0 / np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)) @ A
+    for _ in range(int(smooth)):
+        o = np.maximum(o, A @ o)
+    return o[:, None] * vertex_normals(P, PF)
+
+
+def cover_character(seq: BodySequence, margin: float = COVER_MARGIN, frames: int = COVER_FRAMES) -> BodySequence:
+    """``seq`` with its proxy grown over the character's surface (:func:`cover_offsets` at the
+    final pose) over the ``frames`` frames before the collider switches to the character, and
+    kept grown after it (pins riding on the proxy stay on the grown surface).
+
+    Why: proxy+D is a least-squares fit, so wherever the character stands out of it (a robot's
+    hip actuators and box corners stand 1-8 cm out; the demo character's surface up to 2 cm)
+    cloth resting on the proxy is inside the character when the switch comes, all at once,
+    and tension holds much of it there. Grown in over a few frames, the proxy pushes the cloth
+    out first. Captured scenes, without -> with: GR3 shorts clipping faces 1.82 -> 1.49 %,
+    interpenetration 0.79 -> 0.55 %, mean |strain| 3.25 -> 2.85 %; GR2 shirt 1.46 -> 0.84 %,
+    0.61 -> 0.21 %, 4.78 -> 4.00 %; demo 0.12 -> 0.05 %, 0.03 -> 0 %, 3.52 -> 3.30 %.
+    A sequence without character frames is returned as it is."""
+    if seq.character_frames == 0:
+        return seq
+    delta = cover_offsets(seq.vertices[-1], seq.faces, seq.character_vertices, seq.character_faces, margin)
+    first = seq.n_frames - seq.character_frames - int(frames)
+    w = np.clip((np.arange(seq.n_frames) - first + 1) / max(int(frames), 1), 0.0, 1.0)
+    return replace(seq, vertices=seq.vertices + w[:, None, None] * delta[None])
