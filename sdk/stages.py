@@ -42,7 +42,12 @@ def body_model() -> str:
     return model_path("body_corr")
 
 
-RESIZE_FRAMES = 8  # static frames on the character to re-settle a resized garment (10: +1.3 s, same result)
+#: static frames on the character to re-settle a resized garment. 6 instead of 8, on the captured
+#: resize scenes (median of 2-5 runs each, inputs moved by 1e-12 m to expose the spread):
+#: demo mean |strain| 2.66 -> 2.70 %, clipping faces 0.14 -> 0.115 %; GR3 shorts 2.50 -> 2.51 %,
+#: 1.56 -> 1.52 %; GR2 shirt 3.70 -> 3.69 %, 1.42 -> 1.44 %; 1.2-1.3x less cloth time (10: +1.3 s,
+#: same result)
+RESIZE_FRAMES = 6
 
 
 # ----------------------------------------------------------------------------- values
