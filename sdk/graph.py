@@ -142,7 +142,7 @@ def _cloth_constants() -> dict:
             "raise_arms_max_arm_share": sewing.RAISE_ARMS_MAX_ARM_SHARE, "waist_band": waistband.WAIST_BAND,
             "waist_compliance": waistband.WAIST_COMPLIANCE,
             "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
-            "shoulder_bind": waistband.SHOULDER_BIND,
+            "shoulder_bind": waistband.SHOULDER_BIND, "shoulder_reach": waistband.SHOULDER_REACH,
             "shoulder_compliance": waistband.SHOULDER_COMPLIANCE, "shoulder_lift_only": waistband.SHOULDER_LIFT_ONLY, **_box_constants()}
 
 

@@ -24,8 +24,8 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .solve.waistband import (SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, WAIST_COMPLIANCE, anchor_vertices,
-                              outfit_shoulders, outfit_waistbands)
+from .solve.waistband import (SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, SHOULDER_REACH, WAIST_COMPLIANCE,
+                              anchor_vertices, outfit_shoulders, outfit_waistbands)
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
 
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
@@ -339,9 +339,10 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
     (None when there are none).
 
     Without user pins the waistbands and shoulder bands are attached by the solver itself (bound
-    where they are at ``start_frame``; shoulder-band vertices only within SHOULDER_BIND of the
-    body then). With user pins every pin gets per-frame targets: attached ones (waistbands,
-    shoulder bands near the body at frame 0, ``attach``) ride on the proxy by
+    where they are at ``start_frame``; shoulder-band vertices only within SHOULDER_REACH of the
+    body then, held at most SHOULDER_BIND off it). With user pins every pin gets per-frame
+    targets: attached ones (waistbands, shoulder bands within reach at frame 0, ``attach``) ride
+    on the proxy by
     :func:`riding_targets` (bound where they start), ``fix`` ones hold their start position.
     Waistbands and user pins share a soft-but-stiff compliance (they reach their targets within
     micrometres at the solver's substep, and can start after a box mesh's sewing frames);
@@ -351,16 +352,20 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
     sh = np.setdiff1d(np.zeros(0, np.int64) if shoulders is None else shoulders, np.concatenate([waist, att, fix]))
     if not len(att) and not len(fix):
         idx = np.concatenate([waist, sh])
-        return Pins(idx, attach_to_body=True, start_frame=start_frame, **_hold(len(waist), len(sh), SHOULDER_BIND)) \
+        return Pins(idx, attach_to_body=True, start_frame=start_frame, **_hold(len(waist), len(sh), SHOULDER_REACH)) \
             if len(idx) else None
-    if len(sh):       # targets are bound at frame 0 here, so the bind radius is applied now
+    x_sh = x0[sh]
+    if len(sh):       # targets are bound at frame 0 here, so the reach and the cap apply now
         from .geometry import SurfaceIndex
 
-        sh = sh[np.abs(SurfaceIndex.build(seq.vertices[0], seq.faces).query(x0[sh])[0]) <= SHOULDER_BIND]
+        d, q, _, _ = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x_sh)
+        near = np.abs(d) <= SHOULDER_REACH
+        sh, q, d = sh[near], q[near], d[near]
+        x_sh = q + (x0[sh] - q) * np.minimum(1.0, SHOULDER_BIND / np.maximum(np.abs(d), 1e-12))[:, None]
     att = np.union1d(np.setdiff1d(waist, fix), att)
-    ride = np.concatenate([att, sh])
-    idx = np.concatenate([ride, fix])
-    targets = np.concatenate([riding_targets(x0[ride], seq) if len(ride) else np.zeros((seq.n_frames, 0, 3)),
+    idx = np.concatenate([att, sh, fix])
+    ride = np.concatenate([x0[att], x_sh])
+    targets = np.concatenate([riding_targets(ride, seq) if len(ride) else np.zeros((seq.n_frames, 0, 3)),
                               np.repeat(x0[fix][None], seq.n_frames, axis=0)], axis=1)
     hold = _hold(len(att), len(sh), np.inf)
     return Pins(idx, targets=targets, start_frame=start_frame,
@@ -373,7 +378,8 @@ def _hold(n_waist: int, n_shoulder: int, shoulder_radius: float) -> dict:
     full hold) followed by n_shoulder shoulder-band pins (soft, lift-only)."""
     return dict(compliance=np.r_[np.full(n_waist, WAIST_COMPLIANCE), np.full(n_shoulder, SHOULDER_COMPLIANCE)],
                 bind_radius=np.r_[np.full(n_waist, np.inf), np.full(n_shoulder, shoulder_radius)],
-                lift_only=np.r_[np.zeros(n_waist, bool), np.full(n_shoulder, SHOULDER_LIFT_ONLY)])
+                lift_only=np.r_[np.zeros(n_waist, bool), np.full(n_shoulder, SHOULDER_LIFT_ONLY)],
+                max_offset=np.r_[np.full(n_waist, np.inf), np.full(n_shoulder, SHOULDER_BIND)])
 
 
 def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, opts: ClothStageOptions,

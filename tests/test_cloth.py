@@ -193,6 +193,26 @@ def test_late_soft_pins_and_weightless_frames():
         simulate(v, f, v, body, ClothOptions(**FAST), pins=Pins(corners, start_frame=3))  # hard + late
 
 
+def test_attached_pins_bind_within_reach_and_rest_at_most_max_offset_off_the_body():
+    """A sheet 8 cm above a sphere, its centre an attached lift-only pin: bound with the
+    offset capped at 2 cm it falls until it hangs 2 cm over its body point; uncapped it stays
+    where it bound; out of reach (5 cm) it is free and falls onto the sphere."""
+    sv, sf = icosphere(3, 0.2)
+    v, f = grid_sheet(11, 0.2, y=0.28)
+    c = np.array([60])
+    body = BodySequence.static(sv, sf, 20)
+    heights = {}
+    for name, reach, cap in (("capped", 0.12, 0.02), ("uncapped", 0.12, np.inf), ("free", 0.05, 0.02)):
+        pins = Pins(c, attach_to_body=True, compliance=1e-6, bind_radius=reach, lift_only=True, max_offset=cap)
+        heights[name] = simulate(v, f, v, body, ClothOptions(**FAST), pins=pins).vertices[60, 1]
+    assert abs(heights["capped"] - 0.22) < 2e-3, heights
+    assert abs(heights["uncapped"] - 0.28) < 2e-3, heights
+    assert heights["free"] < 0.21, heights
+    with pytest.raises(OptionsError, match="max_offset"):
+        simulate(v, f, v, body, ClothOptions(**FAST), pins=Pins(c, attach_to_body=True, compliance=1e-6,
+                                                                max_offset=-1.0))
+
+
 def test_waistband_only_for_bottoms():
     from sdk.body import load_default_body
     from sdk.solve.waistband import waistband

@@ -261,14 +261,14 @@ def test_pins_from_the_cli_and_job_schema(run, tmp_path, capsys):
 
 def test_shoulder_bands_are_soft_lift_only_pins_in_both_pin_paths(run):
     """The tops' shoulder bands (issue 11) are soft, lift-only pins next to the stiff waistband
-    or user pins, with or without user pins; with user pins (targets bound at frame 0) only the
-    band vertices within SHOULDER_BIND of the body are held."""
+    or user pins, with or without user pins; the band vertices within SHOULDER_REACH of the body
+    bind, held at most SHOULDER_BIND off it (with user pins the targets are bound at frame 0)."""
     from sdk import stages
     from sdk.geometry import SurfaceIndex
     from sdk.io import load_garment
     from sdk.pins import PinSpec
     from sdk.solve.transition import make_transition
-    from sdk.solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, WAIST_COMPLIANCE
+    from sdk.solve.waistband import SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_REACH, WAIST_COMPLIANCE
 
     res, _, _ = run
     g = load_garment(DEMO_GARMENT)
@@ -279,12 +279,16 @@ def test_shoulder_bands_are_soft_lift_only_pins_in_both_pin_paths(run):
     p = stages.cloth_pins(stages.Outfit.combine([g]), waist, seq, g.vertices, shoulders=band)
     assert p.attach_to_body and len(p.indices) == 3 + len(np.setdiff1d(band, waist))
     assert np.all(p.compliance[:3] == WAIST_COMPLIANCE) and np.all(p.compliance[3:] == SHOULDER_COMPLIANCE)
-    assert not p.lift_only[:3].any() and p.lift_only[3:].all() and np.all(p.bind_radius[3:] == SHOULDER_BIND)
+    assert not p.lift_only[:3].any() and p.lift_only[3:].all() and np.all(p.bind_radius[3:] == SHOULDER_REACH)
+    assert np.all(p.max_offset[:3] == np.inf) and np.all(p.max_offset[3:] == SHOULDER_BIND)
     hem = np.nonzero(g.vertices[:, 1] < g.vertices[:, 1].min() + 0.01)[0][:5]
     g.pins = [PinSpec(indices=tuple(hem), mode="fix")]
     p = stages.cloth_pins(stages.Outfit.combine([g]), waist, seq, g.vertices, shoulders=band)
-    near = band[np.abs(SurfaceIndex.build(seq.vertices[0], seq.faces).query(g.vertices[band])[0]) <= SHOULDER_BIND]
-    held = np.asarray(p.indices)[np.asarray(p.lift_only)]
+    index = SurfaceIndex.build(seq.vertices[0], seq.faces)
+    near = band[np.abs(index.query(g.vertices[band])[0]) <= SHOULDER_REACH]
+    lift = np.asarray(p.lift_only)
+    held = np.asarray(p.indices)[lift]
     assert 0 < len(held) and set(held) == set(np.setdiff1d(near, np.r_[waist, hem]))
+    assert np.abs(index.query(p.targets[0, lift])[0]).max() <= SHOULDER_BIND + 1e-6
     assert np.all(np.asarray(p.compliance)[np.isin(p.indices, hem)] == WAIST_COMPLIANCE)
     assert p.targets.shape == (seq.n_frames, len(p.indices), 3)

@@ -2,9 +2,10 @@
 
 Bottoms (trousers, shorts, skirts) are held at the waist as a waistband or belt would hold
 them: without it a loose waist on a slim character slides down the legs. Tops and dresses are
-held where their neckline and shoulders rest on the body (within SHOULDER_BIND of it when the
-cloth starts moving): the solver's friction alone let loose tops slide down the arms when the
-arms came down from the pose the garment was made in. Units: metres, y-up.
+held where their neckline and shoulders rest on the body (within SHOULDER_REACH of it when the
+cloth starts moving, at most SHOULDER_BIND off it): the solver's friction alone let loose tops
+slide down the arms when the arms came down from the pose the garment was made in. Units:
+metres, y-up.
 """
 from __future__ import annotations
 
@@ -22,6 +23,14 @@ TOP_BAND = 0.05  # m below a top's or dress's highest rest vertex: its neckline 
 #: shoulder, slid 0.075 on its worse side; at 0.035 it binds 151, slid 0.009; the demo binds
 #: all 152 either way, identical drape)
 SHOULDER_BIND = 0.035
+#: m: band vertices farther than SHOULDER_BIND but within this of the body also bind, held
+#: SHOULDER_BIND off it (along their offset): a loose garment's band hangs above a proxy fitted
+#: low inside it. The corpus long robes bound 0 of their ~175 band vertices at SHOULDER_BIND
+#: and slipped off the shoulders (SDK slid 0.064 / 0.090); at 0.12 m every one binds and they
+#: stay on (0.040 / 0.035; the corpus judge 0.131 -> 0.117 and 0.181 -> 0.133: their wide necks
+#: drop with the arms). The open hoodie on heavy_A, whose band is its hood: SDK 0.224 -> 0.031,
+#: judge 0.206 -> 0.021.
+SHOULDER_REACH = 0.12
 #: m/N: a shoulder band is held softly, a guide against sliding rather than a seam to the body,
 #: and only upwards (SHOULDER_LIFT_ONLY: it stops the garment sliding down, never pulls it
 #: sideways). Demo t-shirt mean strain / slid / clipped faces: no hold 2.96 % / 0.017 / 0.99 %;

@@ -61,6 +61,9 @@ class Pins:
     they bind stay free (a neckline held where it rests on the shoulders, not where it hangs).
     lift_only: bool or (K,): soft pins that only pull up (+y) towards their target, never
     sideways or down: they stop a garment sliding down the body without pinning it in place.
+    max_offset: m, scalar or (K,): an attached pin farther than this from its body point when it
+    binds keeps the offset's direction at this length (a band that starts above the shoulders
+    is held where it will rest on them, not where it started).
     """
     indices: np.ndarray
     targets: np.ndarray | None = None
@@ -69,6 +72,7 @@ class Pins:
     start_frame: int = 0
     bind_radius: object = np.inf
     lift_only: object = False
+    max_offset: object = np.inf
 
 
 @dataclass
@@ -476,6 +480,9 @@ def _pin_targets(pins: Pins | None, x0, n_frames):
     r = np.asarray(pins.bind_radius, dtype=np.float64)
     if r.shape not in ((), (len(idx),)) or np.any(np.isnan(r)) or np.any(r <= 0):
         raise OptionsError(f"pins.bind_radius: a positive scalar or ({len(idx)},) array, got shape {r.shape}")
+    m = np.asarray(pins.max_offset, dtype=np.float64)
+    if m.shape not in ((), (len(idx),)) or np.any(np.isnan(m)) or np.any(m < 0):
+        raise OptionsError(f"pins.max_offset: a scalar >= 0 or ({len(idx)},) array, got shape {m.shape}")
     if not (0 <= int(pins.start_frame) < n_frames) or (pins.start_frame > 0 and np.all(c == 0)):
         raise OptionsError(f"pins.start_frame: must be in [0, {n_frames}) and needs soft pins "
                            f"(compliance > 0) when > 0, got {pins.start_frame}")

@@ -189,8 +189,12 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         state.pin_targets = np.repeat(x[model.pin_idx][None], model.body.n_frames, axis=0)
     if state.attach is None and pins_on and model.pins.attach_to_body:
         pi = model.pin_idx
-        state.attach = (pr0.face[pi], pr0.bary[pi], x[pi] - pr0.closest[pi], topo,
-                        ~np.isfinite(pr0.dist[pi]))
+        off = x[pi] - pr0.closest[pi]
+        cap = np.asarray(model.pins.max_offset, np.float64)
+        if np.any(np.isfinite(cap)):
+            n = np.sqrt(np.einsum("ij,ij->i", off, off))
+            off = off * np.minimum(1.0, cap / np.maximum(n, 1e-12))[:, None]
+        state.attach = (pr0.face[pi], pr0.bary[pi], off, topo, ~np.isfinite(pr0.dist[pi]))
         r = np.asarray(model.pins.bind_radius, np.float64)
         if np.any(np.isfinite(r)):
             state.pin_gain = (np.abs(pr0.dist[pi]) <= r).astype(np.float64)
