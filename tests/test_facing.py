@@ -87,3 +87,26 @@ def test_facing_as_given_skips_the_check(body, model, renderer):
     assert bc.facing_yaw_deg is None
     with pytest.raises(OptionsError, match="facing"):
         DressOptions(facing="backwards").validate()
+
+
+def test_batch_character_side_runs_a_turned_character_turned(tmp_path):
+    """The batch's character side (sdk.batch.side_stages) measures the facing like the pipeline
+    and runs its stages on the character turned to +z; the measured yaw travels in its memory,
+    so the pair it feeds reads it instead of measuring again."""
+    from dataclasses import replace
+
+    from sdk.batch import side_stages
+    from sdk.geometry import turned_y
+    from sdk.pipeline import DressOptions
+
+    ch = load_character(DEMO_CHARACTER)
+    turned = replace(ch, mesh=ch.mesh.with_vertices(turned_y(ch.vertices, 180)))
+    opts = DressOptions(cache_dir=str(tmp_path), quiet=True, character_frames=0)
+    mem, log = side_stages("character", turned, opts)
+    facing = [v for k, v in mem.items() if k[0] == "facing"]
+    assert len(facing) == 1 and facing[0].yaw_deg == 180
+    # its stages ran on it turned back: exactly the character as it faces +z (same keys)
+    from sdk import graph
+
+    keys = graph.keys(graph.Inputs.make(None, ch, sb.load_default_body(), opts), graph.scope_stages("character"))
+    assert {("body_corr", keys["body_corr"]), ("character_fit", keys["character_fit"])} <= set(mem)
