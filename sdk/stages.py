@@ -342,8 +342,8 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
     where they are at ``start_frame``; shoulder-band vertices only within SHOULDER_REACH of the
     body then, held at most SHOULDER_BIND off it). With user pins every pin gets per-frame
     targets: attached ones (waistbands, shoulder bands within reach at frame 0, ``attach``) ride
-    on the proxy by
-    :func:`riding_targets` (bound where they start), ``fix`` ones hold their start position.
+    on the proxy by :func:`riding_targets` (bound where they start, shoulder bands at most
+    SHOULDER_BIND off it), ``fix`` ones hold their start position.
     Waistbands and user pins share a soft-but-stiff compliance (they reach their targets within
     micrometres at the solver's substep, and can start after a box mesh's sewing frames);
     shoulder bands are softer and lift-only (:func:`_hold`).

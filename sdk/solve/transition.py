@@ -295,9 +295,10 @@ def cover_character(seq: BodySequence, margin: float = COVER_MARGIN, frames: int
     hip actuators and box corners stand 1-8 cm out; the demo character's surface up to 2 cm)
     cloth resting on the proxy is inside the character when the switch comes, all at once,
     and tension holds much of it there. Grown in over a few frames, the proxy pushes the cloth
-    out first. Captured scenes, without -> with: GR3 shorts clipping faces 1.82 -> 1.49 %,
-    interpenetration 0.79 -> 0.55 %, mean |strain| 3.25 -> 2.85 %; GR2 shirt 1.46 -> 0.84 %,
-    0.61 -> 0.21 %, 4.78 -> 4.00 %; demo 0.12 -> 0.05 %, 0.03 -> 0 %, 3.52 -> 3.30 %.
+    out first. Captured scenes, without -> with: GR3 shorts clipping faces 1.82 -> 1.45 %,
+    interpenetration 0.79 -> 0.55 %, mean |strain| 3.25 -> 2.85 %; GR2 shirt 1.46 -> 0.81 %,
+    0.61 -> 0.12 %, 4.78 -> 3.96 %; the demo equal within its run-to-run spread (median of runs
+    moved by 1e-12 m: clipping 0.06 -> 0.07 %, strain 3.47 -> 3.37 %).
     A sequence without character frames is returned as it is."""
     if seq.character_frames == 0:
         return seq
