@@ -321,8 +321,6 @@ def facing_runner(inp: Inputs, cache, stages=None) -> tuple[Runner, float]:
     the character as given, so a resize or a second garment does not measure it again. Other
     modes, and a character that faces +z, run as given (yaw 0); the body stage that measured it
     is then already resolved in the returned runner."""
-    from dataclasses import replace
-
     from .errors import CharacterFacingError
     from .geometry import turned_y
 
@@ -341,8 +339,8 @@ def facing_runner(inp: Inputs, cache, stages=None) -> tuple[Runner, float]:
     if yaw == 0:
         return runner, 0.0
     ch = inp.character
-    turned = replace(ch, mesh=ch.mesh.with_vertices(turned_y(ch.vertices, -yaw)))
-    return Runner(replace(inp, character=turned), cache, stages), yaw
+    turned = dataclasses.replace(ch, mesh=ch.mesh.with_vertices(turned_y(ch.vertices, -yaw)))
+    return Runner(dataclasses.replace(inp, character=turned), cache, stages), yaw
 
 
 class _Deps(Mapping):

@@ -358,10 +358,12 @@ def cloth_pins(outfit: Outfit, waist: np.ndarray, seq, x0: np.ndarray, start_fra
     if len(sh):       # targets are bound at frame 0 here, so the reach and the cap apply now
         from .geometry import SurfaceIndex
 
+        from .solve.cloth.step import capped_offsets
+
         d, q, _, _ = SurfaceIndex.build(seq.vertices[0], seq.faces).query(x_sh)
         near = np.abs(d) <= SHOULDER_REACH
-        sh, q, d = sh[near], q[near], d[near]
-        x_sh = q + (x0[sh] - q) * np.minimum(1.0, SHOULDER_BIND / np.maximum(np.abs(d), 1e-12))[:, None]
+        sh, q = sh[near], q[near]
+        x_sh = q + capped_offsets(x0[sh] - q, SHOULDER_BIND)   # as the solver caps Pins.max_offset
     att = np.union1d(np.setdiff1d(waist, fix), att)
     idx = np.concatenate([att, sh, fix])
     ride = np.concatenate([x0[att], x_sh])

@@ -261,10 +261,9 @@ def cover_offsets(proxy_vertices, proxy_faces, character_vertices, character_fac
     point outside the proxy by s (along the normal of its closest proxy face, s <= ``reach``)
     lifts that face's three corners by s + margin; ``smooth`` max-mean passes then spread each
     lift to the neighbours so the grown surface has no single-vertex spikes."""
-    import scipy.sparse as sp
-
     from ..geometry import SurfaceIndex
     from ..mesh import face_normals, vertex_normals
+    from .register.geom import neighbour_mean
 
     P, PF = np.asarray(proxy_vertices, np.float64), np.asarray(proxy_faces, np.int64)
     C, CF = np.asarray(character_vertices, np.float64), np.asarray(character_faces, np.int64)
@@ -276,13 +275,9 @@ def cover_offsets(proxy_vertices, proxy_faces, character_vertices, character_fac
     o = np.zeros(len(P))
     for j in range(3):
         np.maximum.at(o, PF[face, j], lift)
-    e = np.concatenate([PF[:, [0, 1]], PF[:, [1, 2]], PF[:, [2, 0]]])
-    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
-                      shape=(len(P), len(P))).tocsr()
-    A.data[:] = 1.0
-    A = sp.diags(1.0 / np.maximum(np.asarray(A.sum(axis=1)).ravel(), 1.0)) @ A
+    mean = neighbour_mean(PF, len(P))
     for _ in range(int(smooth)):
-        o = np.maximum(o, A @ o)
+        o = np.maximum(o, mean @ o)
     return o[:, None] * vertex_normals(P, PF)
 
 

@@ -192,8 +192,7 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
         off = x[pi] - pr0.closest[pi]
         cap = np.asarray(model.pins.max_offset, np.float64)
         if np.any(np.isfinite(cap)):
-            n = np.sqrt(np.einsum("ij,ij->i", off, off))
-            off = off * np.minimum(1.0, cap / np.maximum(n, 1e-12))[:, None]
+            off = capped_offsets(off, cap)
         state.attach = (pr0.face[pi], pr0.bary[pi], off, topo, ~np.isfinite(pr0.dist[pi]))
         r = np.asarray(model.pins.bind_radius, np.float64)
         if np.any(np.isfinite(r)):
@@ -399,6 +398,13 @@ def _clamp_speed(v, vmax2):
     fast = sp2 > vmax2
     if np.any(fast):
         v[fast] *= np.sqrt(vmax2 / sp2[fast])[:, None]
+
+
+def capped_offsets(off: np.ndarray, cap) -> np.ndarray:
+    """Offsets (K,3) m from body points, each shortened along its direction to at most ``cap``
+    (m, scalar or (K,): ``Pins.max_offset``)."""
+    n = np.sqrt(np.einsum("ij,ij->i", off, off))
+    return off * np.minimum(1.0, cap / np.maximum(n, 1e-12))[:, None]
 
 
 def _pin_target_at(pin_tg, k, t, attach, BsT, topo, last):

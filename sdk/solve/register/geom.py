@@ -30,16 +30,21 @@ def surface_pairs(index, points: np.ndarray):
     return f, b, q, d * d
 
 
-def uniform_laplacian(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """L = I - D^-1 A over the mesh edges (V,V), so (L x)_i = x_i - mean of its neighbours."""
+def neighbour_mean(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """M = D^-1 A over the mesh edges (V,V), so (M x)_i = mean of vertex i's neighbours (0 for
+    a vertex on no face)."""
     f = np.asarray(faces, dtype=np.int64)
     i = f[:, [0, 1, 2, 1, 2, 0]].reshape(-1)
     j = f[:, [1, 2, 0, 0, 1, 2]].reshape(-1)
     A = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n_vertices, n_vertices)).tocsr()
     A.data[:] = 1.0                       # duplicate edges count once
     deg = np.asarray(A.sum(1)).ravel()
-    Dinv = sp.diags(1.0 / np.where(deg > 0, deg, 1.0))
-    return (sp.eye(n_vertices) - Dinv @ A).tocsr()
+    return sp.diags(1.0 / np.where(deg > 0, deg, 1.0)) @ A
+
+
+def uniform_laplacian(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """L = I - D^-1 A over the mesh edges (V,V), so (L x)_i = x_i - mean of its neighbours."""
+    return (sp.eye(n_vertices) - neighbour_mean(faces, n_vertices)).tocsr()
 
 
 def boundary_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
