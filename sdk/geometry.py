@@ -5,6 +5,8 @@ what real characters are. Units are whatever the inputs use (metres in the SDK).
 """
 from __future__ import annotations
 
+import itertools
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -299,6 +301,44 @@ class WindingIndex:
         return out
 
 
+def walled_in(band: np.ndarray) -> np.ndarray:
+    """(X,Y,Z) bool: voxels from which all of the 26 grid rays (axes, face and body
+    diagonals) but at most one meet a ``band`` voxel before they leave the grid.
+
+    The inside of an open shell (a torso cover open at neck and arms) is walled in this way;
+    a crevice between a robot's parts often is along the six axes alone but not along the
+    diagonals (the corpus's GR3 robot: of 63k voxels walled in along the axes, 6.5k see out
+    diagonally, and the cloth lying there was visibly outside in the renders).  The one ray
+    let through is a hole's: a sphere with one face missing stays solid, not cut by the
+    tube of voxels that see out through it."""
+    escapes = np.zeros(band.shape, np.int8)
+    for d in itertools.product((-1, 0, 1), repeat=3):
+        if d != (0, 0, 0):
+            escapes += ~_ray_meets(band, d)
+    return escapes <= 1
+
+
+def _ray_meets(band: np.ndarray, d: tuple) -> np.ndarray:
+    """(X,Y,Z) bool: the ray from each voxel along the integer step d meets ``band`` (the
+    voxel itself included): one sweep along an axis d moves on, each slice the band's slice
+    OR the previous result shifted by d's other two components."""
+    a = next(i for i in range(3) if d[i])
+    B = np.moveaxis(band, a, 0)
+    e0, e1 = (d[i] for i in range(3) if i != a)
+    J, K = B.shape[1:]
+    dst = (slice(max(0, -e0), J - max(0, e0)), slice(max(0, -e1), K - max(0, e1)))
+    src = (slice(max(0, e0), J - max(0, -e0)), slice(max(0, e1), K - max(0, -e1)))
+    R = np.empty_like(B)
+    order = range(len(B) - 1, -1, -1) if d[a] > 0 else range(len(B))
+    prev = None
+    for i in order:
+        R[i] = B[i]
+        if prev is not None:
+            R[i][dst] |= prev[src]
+        prev = R[i]
+    return np.moveaxis(R, 0, a)
+
+
 @dataclass
 class VoxelInside:
     """Inside test for triangle soups whose orientation cannot be trusted (robots, scans).
@@ -321,9 +361,9 @@ class VoxelInside:
     @classmethod
     def build(cls, vertices, faces, h: float | None = None, max_voxels: int = 4_000_000,
               enclosure: bool = True) -> "VoxelInside":
-        """``enclosure``: also count voxels walled in by the surface along all six axis rays as
-        inside (open shells); off for a closed surface, whose exterior the flood fill finds
-        exactly (the rule would fill the gap under a lowered arm)."""
+        """``enclosure``: also count voxels walled in by the surface along all 26 grid rays
+        (:func:`walled_in`) as inside (open shells); off for a closed surface, whose exterior
+        the flood fill finds exactly (the rule would fill the gap under a lowered arm)."""
         from scipy import ndimage
 
         V = np.asarray(vertices, np.float64)
@@ -345,12 +385,8 @@ class VoxelInside:
                                            lab[:, -1].ravel(), lab[:, :, 0].ravel(), lab[:, :, -1].ravel()]))
         exterior = np.isin(lab, border[border > 0])
         # open shells (a robot's torso cover open at neck and arms) enclose space that a flood
-        # fill cannot see: also count voxels walled in by the surface along all six axis rays
-        enclosed = np.full(shape, enclosure, dtype=bool)
-        for ax in range(3 if enclosure else 0):
-            fwd = np.logical_or.accumulate(band, axis=ax)
-            bwd = np.flip(np.logical_or.accumulate(np.flip(band, ax), axis=ax), ax)
-            enclosed &= fwd & bwd
+        # fill cannot see: also count voxels walled in by the surface along all 26 grid rays
+        enclosed = walled_in(band) if enclosure else np.zeros(shape, dtype=bool)
         inside = ~band & (~exterior | enclosed)
         return cls(origin=origin, h=h, inside=inside, band=band, surface=surf)
 

@@ -136,9 +136,11 @@ def _cloth_options(inp) -> st.ClothStageOptions:
 
 def _cloth_constants() -> dict:
     from .solve import sewing, transition, waistband
+    from .solve.cloth import unclip
 
     return {"quality": st.QUALITY, "sew_frames": sewing.SEW_FRAMES,
             "cover": [transition.COVER_MARGIN, transition.COVER_FRAMES, transition.COVER_REACH, transition.COVER_SMOOTH],
+            "unclip": [unclip.UNCLIP_MARGIN, unclip.UNCLIP_ROUNDS, unclip.UNCLIP_MAX_MOVE],
             "raise_arms_max_arm_share": sewing.RAISE_ARMS_MAX_ARM_SHARE, "waist_band": waistband.WAIST_BAND,
             "waist_compliance": waistband.WAIST_COMPLIANCE,
             "bottom_max_upper_share": waistband.BOTTOM_MAX_UPPER_SHARE, "top_band": waistband.TOP_BAND,
@@ -233,16 +235,16 @@ CHARACTER_FIT = Stage(
                                               inp.body, o),
     options=lambda inp: st.CharacterFitStageOptions(), reads=_character_mesh, constants=_humanoid_constants)
 CHARACTER_SDF = Stage(
-    "character_sdf", 3, "character", (), st.CharacterSDF,
+    "character_sdf", 4, "character", (), st.CharacterSDF,
     run=lambda inp, deps, o: st.CharacterSDF.build(inp.character, o.voxel),
     options=lambda inp: st.SDFStageOptions(), reads=_character_mesh, reads_body=False, lazy=True)
 CLOTH = Stage(
-    "cloth", 6, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth", 7, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp),
     files=_materials_files, constants=_cloth_constants)
 CLOTH_RESIZE = Stage(
-    "cloth_resize", 4, "pair", ("garment_corr", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth_resize", 5, "pair", ("garment_corr", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth_resize, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp) + [inp.resize_from[0]],
     files=_materials_files, constants=lambda: dict(_cloth_constants(), resize_frames=st.RESIZE_FRAMES))

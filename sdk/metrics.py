@@ -124,15 +124,16 @@ def strain_stats(vertices: np.ndarray, rest: np.ndarray, edges: np.ndarray,
 # What a viewer sees rather than what the vertices do: cloth faces through the body, body
 # poking out between cloth vertices, garments that slid down. Metres, y-up.
 
-# barycentric grid of level 3 without its corners: 6 edge points + the centroid
-_FACE_SAMPLES = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)
-                          if max(i, j, 3 - i - j) < 3], np.float64) / 3.0
+#: barycentric weights (7,3) of a face's sample points (:func:`face_samples`): the level-3 grid
+#: without its corners, 6 edge points and the centroid
+FACE_SAMPLE_BARY = np.array([(i, j, 3 - i - j) for i in range(4) for j in range(4 - i)
+                             if max(i, j, 3 - i - j) < 3], np.float64) / 3.0
 
 
 def face_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F, 7, 3) sample points per triangle: the level-3 barycentric grid minus the corners."""
     tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
-    return np.einsum("sk,fkd->fsd", _FACE_SAMPLES, tri)
+    return np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, tri)
 
 
 def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> np.ndarray:

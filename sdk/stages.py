@@ -438,7 +438,7 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
 
 
 #: bump when dressing_metrics changes what it measures (cached metrics are keyed by it)
-METRICS_VERSION = 3
+METRICS_VERSION = 4
 #: mean |edge strain| above which a drape is reported as over-stretched (cotton stretches
 #: ~1 %; the corpus's undersized garments, XS shorts or an L skirt on a heavy character, 24-35 %)
 STRAIN_WARNING = 0.10

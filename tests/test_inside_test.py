@@ -75,17 +75,24 @@ def test_metrics_inside_tester_uses_the_winding_number_alone_on_a_closed_charact
 
 
 def test_enclosure_rule_only_adds_outside_voxels_on_a_closed_character():
-    """On a closed character the open-shell enclosure rule can only err: every voxel it adds to
-    the solid (between legs, under the arms) is outside by the exact winding number, so the
-    solver's field for such a character is built without it."""
+    """On a closed character the open-shell enclosure rule can only err: every voxel walled in
+    along the six axes alone (between legs, under the arms) is outside by the exact winding
+    number.  The 26-ray rule that VoxelInside uses adds far fewer of them; the solver's field
+    for such a character is built without either."""
     from sdk.demo import DEMO_CHARACTER
-    from sdk.geometry import VoxelInside, WindingIndex
+    from sdk.geometry import VoxelInside, WindingIndex, _ray_meets
     from sdk.io import load_character
 
     c = load_character(DEMO_CHARACTER)
     with_rule = VoxelInside.build(c.vertices, c.faces, h=0.012, enclosure=True)
     without = VoxelInside.build(c.vertices, c.faces, h=0.012, enclosure=False)
+    assert not (without.inside & ~with_rule.inside).any()
+    axes = np.ones_like(without.band)
+    for d in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
+        axes &= _ray_meets(without.band, d)
+    by_axes = np.argwhere(axes & ~without.band & ~without.inside)
     added = np.argwhere(with_rule.inside & ~without.inside)
-    assert len(added) > 10 and not (without.inside & ~with_rule.inside).any()
-    centres = with_rule.origin + (added + 0.5) * with_rule.h
-    assert (WindingIndex.build(c.vertices, c.faces)(centres) < 0.5).all()
+    assert len(by_axes) > 10 and len(added) <= len(by_axes) // 4
+    w = WindingIndex.build(c.vertices, c.faces)
+    for ijk in (by_axes, added):
+        assert (w(with_rule.origin + (ijk + 0.5) * with_rule.h) < 0.5).all()

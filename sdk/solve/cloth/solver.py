@@ -35,6 +35,7 @@ from ..transition import BodySequence
 from .collider import SurfaceTopology
 from .constraints import BendSet, StretchSet, dihedral_and_gradients
 from .face_contact import LONG_EDGE_FACTOR, FaceSamples
+from .unclip import unclip
 from .materials import Material, resolve_material
 from .sdf import VoxelSDF
 from .step import STAT_NAMES, ClothState, init_state, step_frame
@@ -126,6 +127,8 @@ class ClothOptions:
       one, get contact sample points between their vertices (see face_contact.py: a long flat
       face otherwise cuts through the body between its corners); 0 = off.
       face_thickness: the distance kept between those points and the body.
+    unclip: after the last frame, when it is on the real character, move the corners of cloth
+      faces that cut through it between them (a robot's box edges; see unclip.py).
     tack_radius: x the median rest edge: an open-edge vertex of one piece this close to a
       vertex of another piece of the same layer at rest is tied to it at that distance
       (a collar or pocket modelled as its own mesh island is sewn on where it lies); 0 = off.
@@ -164,6 +167,7 @@ class ClothOptions:
     face_samples: float = LONG_EDGE_FACTOR
     face_thickness: float = 0.0015
     tack_radius: float = 1.5
+    unclip: bool = True
 
     def validate(self) -> "ClothOptions":
         def num(name, lo=None, hi=None, integer=False, strict_lo=False):
@@ -207,6 +211,8 @@ class ClothOptions:
         num("tack_radius", 0)
         if self.damping is not None:
             num("damping", 0)
+        if not isinstance(self.unclip, (bool, np.bool_)):
+            raise OptionsError(f"options.unclip: must be true or false, got {self.unclip!r}")
         if self.method not in ("jacobi", "gauss_seidel"):
             raise OptionsError(f"options.method: must be 'jacobi' or 'gauss_seidel', got {self.method!r}")
         if self.self_collision not in ("auto", "pieces", "all", "off"):
@@ -668,7 +674,29 @@ def simulate(garment_verts, faces, rest_verts, body_sequence: BodySequence,
         step_frame(model, state)
         if progress is not None:
             progress(k + 1, T)
-    return finish(model, state, time.perf_counter() - t_start)
+    report = unclip_final(model, state)
+    res = finish(model, state, time.perf_counter() - t_start)
+    if report is not None:
+        res.info["unclip"] = report.to_dict()
+    return res
+
+
+def unclip_final(model: ClothModel, state: ClothState):
+    """The face-level clean-up (:func:`unclip.unclip`) of a state whose last frame was on the
+    real character, in place on ``state.x`` (and its last stored frame); its report, or None."""
+    seq = model.body
+    if not model.opts.unclip or model.char_topo is None or seq.character_frames == 0:
+        return None
+    from ...geometry import SurfaceIndex, WindingIndex
+
+    t = time.perf_counter()
+    C, CF = seq.character_vertices, model.char_topo.faces
+    state.x, report = unclip(state.x, model.faces, WindingIndex.build(C, CF), SurfaceIndex.build(C, CF),
+                             movable=model.free)
+    if state.frames is not None:
+        state.frames[-1] = state.x
+    state.timings["unclip"] = time.perf_counter() - t
+    return report
 
 
 def _inside_test_name(topo) -> str | None:

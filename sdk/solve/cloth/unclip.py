@@ -1,0 +1,139 @@
+"""The final face-level clean-up: cloth triangles that cut through the character between corners.
+
+The solver keeps cloth *vertices* ``body_thickness`` off the character, and long faces get
+contact points of their own (``face_contact.py``).  A sharp feature (a robot's box edge or
+corner, a thin cylinder) still passes through regular triangles between their corners: on the
+corpus's box-and-cylinder robots 2-6 % of the garment's faces did, with no cloth vertex inside.
+After the last frame, :func:`unclip` tests the same 7 points per face as the viewer-level
+metric (``sdk.metrics.face_samples``) against the character's winding number and moves the
+corners of every face with a point inside so that point lands ``margin`` outside, along the
+way to its closest surface point (the point-triangle projection with the body point fixed:
+corner i moves by ``b_i / sum(b^2)`` of the correction).  Rounds repeat on the faces touching
+moved corners; a move that would put its corner inside is not taken, so no cloth vertex goes
+in.  Lengths in metres.
+
+The winding number alone decides "inside" here (|w| > 1/2: parts wound inwards count too).
+Cloth that only the voxel enclosure rule calls inside sits in crevices walled in by parts
+along the axes, outside every part; its closest surface point leads deeper into the crevice,
+so it is left alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: m: where a face's sample point ends, outside the character surface
+UNCLIP_MARGIN = 0.0015
+#: rounds of test-and-move (each tests only the faces next to the corners moved last round)
+UNCLIP_ROUNDS = 8
+#: the farthest a corner moves over all rounds, x its longest edge (at most the mesh's median
+#: longest edge): a chord across a right-angled edge cuts at most ~0.35 of its length into it; a
+#: face that needs more is through the body, not across an edge of it (on the corpus's jacket on
+#: the big-headed character, uncapped corners of a few long faces went 57 mm and made a spike)
+UNCLIP_MAX_MOVE = 0.5
+
+
+@dataclass
+class UnclipReport:
+    """faces_before / faces_after: faces with a sample point inside (winding number) at the
+    first and last test; rounds run; vertices_moved; max_move_m (the farthest a corner went)."""
+
+    faces_before: int
+    faces_after: int
+    rounds: int
+    vertices_moved: int
+    max_move_m: float
+
+    def to_dict(self) -> dict:
+        return dict(faces_before=self.faces_before, faces_after=self.faces_after, rounds=self.rounds,
+                    vertices_moved=self.vertices_moved, max_move_m=self.max_move_m)
+
+
+def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARGIN,
+           rounds: int = UNCLIP_ROUNDS, max_move: float = UNCLIP_MAX_MOVE):
+    """Move cloth corners so no face sample point is inside the character.
+
+    x (N,3) m cloth positions (not modified); faces (F,3); winding: the character's
+    :class:`sdk.geometry.WindingIndex`; surface: its :class:`sdk.geometry.SurfaceIndex`;
+    movable (N,) bool (hard-pinned corners stay; default all); max_move: a corner's farthest
+    move, x the longest edge of its faces (at most the median face's).  Returns (x (N,3), UnclipReport).
+    """
+    x = np.array(x, dtype=np.float64)
+    F = np.asarray(faces, np.int64)
+    n = len(x)
+    can = np.ones(n, bool) if movable is None else np.asarray(movable, bool)
+    reach = np.linalg.norm(x[F] - np.roll(x[F], 1, axis=1), axis=2).max(axis=1)
+    cap = np.zeros(n)
+    np.maximum.at(cap, F.ravel(), np.repeat(max_move * np.minimum(reach, np.median(reach)), 3))
+    tested = np.ones(len(F), bool)
+    d = surface.query(x)[0]
+    start = x.copy()
+    first = last = done = 0
+    for done in range(1, rounds + 1):
+        S, fv, inside = _inside_samples(x, d, F[tested & (d[F].min(axis=1) < reach)], winding)
+        hit = inside.any(axis=1)
+        last = int(hit.sum())
+        if done == 1:
+            first = last
+        if not last:
+            break
+        step, ids = _corner_steps(S, fv, inside, surface, margin, n, can)
+        new = _capped(start[ids], x[ids] + step, cap[ids])
+        ok = (np.abs(winding(new)) <= 0.5) & np.any(new != x[ids], axis=1)
+        x[ids[ok]] = new[ok]
+        d[ids[ok]] = surface.query(new[ok])[0]
+        moved = np.zeros(n, bool)
+        moved[ids[ok]] = True
+        tested = moved[F].any(axis=1)
+        if not tested.any():
+            break
+    moved = np.linalg.norm(x - start, axis=1)
+    return x, UnclipReport(first, last, done, int((moved > 0).sum()), float(moved.max(initial=0.0)))
+
+
+def _capped(origin, target, radius):
+    """target (K,3) pulled back onto the ball of ``radius`` (K,) about origin (K,3) where beyond it."""
+    off = target - origin
+    length = np.linalg.norm(off, axis=1)
+    return origin + off * np.minimum(1.0, radius / np.maximum(length, 1e-12))[:, None]
+
+
+def _inside_samples(x, d, fv, winding):
+    """Sample points (K,7,3) of the faces with corners fv (K,3) and which are inside (K,7).
+
+    Distance to the surface is 1-Lipschitz: a point nearer an outside corner than that
+    corner's distance d to the surface is on the corner's side of it, so only the points
+    outside every corner's empty ball go to the (costly) winding number.  The closest-point
+    index's d is a distance to a real surface point, at most the true one plus its sampling
+    error: the balls are shrunk to be safe."""
+    from ...metrics import FACE_SAMPLE_BARY
+
+    S = np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, x[fv])
+    ball = 0.95 * d[fv] - 1e-4
+    gap = np.linalg.norm(S[:, :, None, :] - x[fv][:, None, :, :], axis=3)
+    maybe = (gap >= ball[:, None, :]).all(axis=2)
+    inside = np.zeros(maybe.shape, bool)
+    inside[maybe] = np.abs(winding(S[maybe])) > 0.5
+    return S, fv, inside
+
+
+def _corner_steps(S, fv, inside, surface, margin, n, can):
+    """Each inside sample's correction (to ``margin`` beyond its closest surface point) shared
+    by its face's corners as a point-triangle projection; a corner's step is the mean over
+    the samples that move it.  Returns (steps (K,3), corner ids (K,))."""
+    from ...metrics import FACE_SAMPLE_BARY
+
+    fi, si = np.nonzero(inside)
+    s = S[fi, si]
+    d, q, _, _ = surface.query(s)
+    delta = (q - s) * (1.0 + margin / np.maximum(d, 1e-12))[:, None]
+    b = FACE_SAMPLE_BARY[si]
+    share = b / np.einsum("ij,ij->i", b, b)[:, None]
+    corner = fv[fi].ravel()
+    acc = np.zeros((n, 3))
+    cnt = np.zeros(n)
+    np.add.at(acc, corner, (share[:, :, None] * delta[:, None, :]).reshape(-1, 3))
+    np.add.at(cnt, corner, 1.0)
+    ids = np.nonzero((cnt > 0) & can)[0]
+    return acc[ids] / cnt[ids, None], ids

@@ -1,0 +1,90 @@
+"""The final face-level clean-up (sdk.solve.cloth.unclip): cloth faces across a box edge."""
+import numpy as np
+import trimesh
+
+from sdk import metrics
+from sdk.geometry import InsideTester, SurfaceIndex, WindingIndex
+from sdk.solve.cloth.unclip import UNCLIP_MARGIN, unclip
+
+
+def _box():
+    """A closed 20 cm box whose top is y = 0 and whose +x side is x = 0.1 (metres)."""
+    b = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    return np.asarray(b.vertices) - [0.0, 0.1, 0.0], np.asarray(b.faces, np.int64)
+
+
+def _strip_over_the_edge():
+    """Cloth folded over the box's edge x = 0.1, y = 0: 4 mm off the top and off the side, with
+    no vertex on the edge itself, so the faces that join top and side cut through the corner."""
+    top = [(x, 0.004) for x in np.arange(0.0, 0.0901, 0.01)]
+    side = [(0.104, y) for y in np.arange(-0.01, -0.0801, -0.01)]
+    prof = np.array(top + side)
+    zs = np.arange(-0.05, 0.0501, 0.01)
+    v = np.array([(px, py, z) for px, py in prof for z in zs])
+    nz = len(zs)
+    i, j = np.meshgrid(np.arange(len(prof) - 1), np.arange(nz - 1), indexing="ij")
+    a = (i * nz + j).ravel()
+    f = np.concatenate([np.stack([a, a + 1, a + nz], 1), np.stack([a + 1, a + nz + 1, a + nz], 1)])
+    return v, f.astype(np.int64)
+
+
+def test_unclip_lifts_faces_across_a_sharp_edge_and_moves_nothing_else():
+    bv, bf = _box()
+    v, f = _strip_over_the_edge()
+    inside = InsideTester.build(bv, bf)
+    assert not inside(v).any()
+    before = metrics.clipped_faces(v, f, inside)
+    assert before.sum() >= 10          # the faces joining top and side, all along the edge
+    out, rep = unclip(v, f, WindingIndex.build(bv, bf), SurfaceIndex.build(bv, bf))
+    assert rep.faces_before == before.sum() and rep.faces_after == 0
+    assert metrics.clipped_faces(out, f, inside).sum() == 0
+    assert not inside(out).any()
+    moved = np.linalg.norm(out - v, axis=1)
+    # only corners of the faces that clipped move, and by less than the chord's depth + margin
+    assert np.all(moved[np.setdiff1d(np.arange(len(v)), f[before].ravel())] == 0)
+    assert 0 < moved.max() < 0.01 + UNCLIP_MARGIN
+    assert rep.vertices_moved == int((moved > 0).sum())
+    # the input is not modified
+    assert np.array_equal(v, _strip_over_the_edge()[0])
+
+
+def test_unclip_keeps_pinned_corners_and_a_clear_drape_as_it_is():
+    bv, bf = _box()
+    v, f = _strip_over_the_edge()
+    w, s = WindingIndex.build(bv, bf), SurfaceIndex.build(bv, bf)
+    clipped = metrics.clipped_faces(v, f, InsideTester.build(bv, bf))
+    pinned = np.zeros(len(v), bool)
+    pinned[f[clipped, 0]] = True
+    out, _ = unclip(v, f, w, s, movable=~pinned)
+    assert np.array_equal(out[pinned], v[pinned])
+    assert np.linalg.norm(out - v, axis=1).max() > 0     # the other corners still move
+    # lifted 1 cm off the box everywhere nothing clips: nothing to do
+    clear = v + [[0.01, 0.01, 0.0]]
+    out, rep = unclip(clear, f, w, s)
+    assert rep.faces_before == 0 and rep.vertices_moved == 0 and np.array_equal(out, clear)
+
+
+def test_simulate_ends_with_no_face_through_a_box_it_drapes_over():
+    """A 3.5 cm-cell sheet falls over a 20 cm box (the proxy and the character): the solver
+    keeps its vertices off the box, not the faces across its edges; the clean-up does."""
+    from sdk.solve.cloth import ClothOptions, simulate
+    from sdk.solve.transition import BodySequence
+    from tools.synth.scenes import grid_sheet
+
+    bv, bf = _box()
+    v, f = grid_sheet(21, 0.7, y=0.01)
+    body = BodySequence(np.repeat(bv[None], 24, 0), bf, character_vertices=bv, character_faces=bf,
+                        character_frames=8)
+    inside = InsideTester.build(bv, bf)
+    fast = dict(substeps=10, stretch_iterations=2)
+    raw = simulate(v, f, v, body, ClothOptions(**fast, unclip=False))
+    assert "unclip" not in raw.info and metrics.clipped_faces(raw.vertices, f, inside).sum() > 0
+    r = simulate(v, f, v, body, ClothOptions(**fast))
+    assert r.info["unclip"]["faces_before"] == metrics.clipped_faces(raw.vertices, f, inside).sum()
+    assert metrics.clipped_faces(r.vertices, f, inside).sum() == 0 and not inside(r.vertices).any()
+    assert np.abs(r.vertices - raw.vertices).max() < 0.02
+    import pytest
+
+    from sdk.errors import OptionsError
+    with pytest.raises(OptionsError, match="options.unclip"):
+        ClothOptions(unclip="yes").validate()
