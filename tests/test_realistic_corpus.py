@@ -35,3 +35,19 @@ def test_characters_deterministic_and_turned(body):
     t = make_character(C["plain_yaw180"], body, "/nonexistent")
     np.testing.assert_allclose(t.vertices[:, [0, 2]], -p.vertices[:, [0, 2]], atol=1e-9)
     np.testing.assert_allclose(t.facing, [0, 0, -1], atol=1e-12)
+
+
+def test_a_tops_anchor_is_its_neckline_and_shoulders_not_its_sleeves():
+    """A T-shaped top (1.7 m wearer): 40 cm torso, sleeves out to 75 cm either side at the
+    shoulders' height.  The judge's anchor keeps the top band over the shoulders only."""
+    from bench.realistic_corpus.garments import SHOULDER_HALF_WIDTH, TOP_BAND, anchor_of
+
+    xs = np.linspace(-0.75, 0.75, 151)
+    ys = np.linspace(1.0, 1.45, 46)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    keep = (np.abs(X) <= 0.2) | (Y >= 1.40)          # torso, and the sleeves along the top
+    V = np.stack([X[keep], Y[keep], np.zeros(keep.sum())], 1)
+    a = anchor_of(V, np.zeros((0, 3), np.int64), False, 1.7)
+    assert np.all(V[a, 1] >= 1.45 - TOP_BAND) and np.abs(V[a, 0]).max() <= SHOULDER_HALF_WIDTH * 1.7
+    band = V[:, 1] >= 1.45 - TOP_BAND
+    assert 0 < len(a) < band.sum() / 2              # the sleeves' 1.1 m of the band's 1.5 m are out

@@ -26,6 +26,7 @@ import numpy as np
 BOTTOMS = ("trousers", "shorts", "skirt_straight", "skirt_flared", "skirt_aline")
 WAIST_BAND = 0.03   # m below a bottom's highest open edge: its waistband
 TOP_BAND = 0.05     # m below a top's highest vertex: neckline and shoulders
+SHOULDER_HALF_WIDTH = 0.13   # x body height: a top's anchor ends this far to either side of its middle
 DRAPE_FRAMES = 36   # static frames under gravity (1.2 s at 30 fps): loose cloth has settled
 GC_BODIES = {  # GarmentCode measurement bodies of the samples (MANIFEST.md): height, hip / crotch / neck levels (m)
     "sample_shirt_longsleeve": (1.88, 0.939, 0.835, 1.599), "sample_shorts": (1.88, 0.939, 0.835, 1.599),
@@ -61,16 +62,20 @@ class CorpusGarment:
     info: dict
 
 
-def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool) -> np.ndarray:
-    """Waistband (open-edge vertices within WAIST_BAND of the highest) of a bottom, else every
-    vertex within TOP_BAND of the highest (neckline and shoulders)."""
+def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool, body_height: float) -> np.ndarray:
+    """Waistband (open-edge vertices within WAIST_BAND of the highest) of a bottom, else the
+    neckline and shoulders: vertices within TOP_BAND of the highest and SHOULDER_HALF_WIDTH of
+    the middle.  (Without the width, the sleeves of a garment draped with its arms out counted:
+    they lie as high as the shoulders, so a long robe whose sleeves hung down on a character
+    with lowered arms was judged slid 0.13 body heights while its shoulders had stayed put.)"""
     from sdk.solve.register.geom import boundary_vertices
 
     y = vertices[:, 1]
     if bottom:
         b = np.nonzero(boundary_vertices(faces, len(vertices)))[0]
         return b[y[b] >= y[b].max() - WAIST_BAND]
-    return np.nonzero(y >= y.max() - TOP_BAND)[0]
+    x = vertices[:, 0] - 0.5 * (vertices[:, 0].min() + vertices[:, 0].max())
+    return np.nonzero((y >= y.max() - TOP_BAND) & (np.abs(x) <= SHOULDER_HALF_WIDTH * body_height))[0]
 
 
 def _category(kind: str) -> str:
@@ -109,7 +114,7 @@ def held_vertices(V: np.ndarray, F: np.ndarray, bottom: bool, z_mid: float) -> n
     """What holds a garment while it drapes: a bottom's waistband; a dress's top band on its
     front and on its back separately (a deep front neckline sits lower than the back)."""
     if bottom:
-        return anchor_of(V, F, True)
+        return anchor_of(V, F, True, 0.0)
     front = V[:, 2] > z_mid
     return np.nonzero(np.where(front, V[:, 1] >= V[front, 1].max() - TOP_BAND,
                                V[:, 1] >= V[~front, 1].max() - TOP_BAND))[0]
@@ -222,5 +227,5 @@ def make_garment(spec: GarmentSpec, body, shared: str, cache_dir: str) -> Corpus
     F = np.asarray(d["faces"], np.int64)
     bottom = bool(d["bottom"])
     return CorpusGarment(vertices=V, faces=F, body_height=float(d["body_height"]), pelvis_y=float(d["pelvis_y"]),
-                         neck_y=float(d["neck_y"]), anchor=anchor_of(V, F, bottom), front=np.asarray(d["front"], bool),
+                         neck_y=float(d["neck_y"]), anchor=anchor_of(V, F, bottom, float(d["body_height"])), front=np.asarray(d["front"], bool),
                          bottom=bottom, info=d["info"])
