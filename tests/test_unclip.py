@@ -88,3 +88,15 @@ def test_simulate_ends_with_no_face_through_a_box_it_drapes_over():
     from sdk.errors import OptionsError
     with pytest.raises(OptionsError, match="options.unclip"):
         ClothOptions(unclip="yes").validate()
+
+
+def test_unclip_finds_the_faces_of_a_corner_the_solver_left_inside():
+    """A corner 15 mm inside the box (deeper than its edges are long) bounds nothing: every face around it is tested."""
+    bv, bf = _box()
+    v, f = _strip_over_the_edge()
+    k = int(np.argmin(np.abs(v[:, 0] - 0.05) + np.abs(v[:, 2]) + np.abs(v[:, 1] - 0.004)))
+    v[k, 1] = -0.015
+    inside = InsideTester.build(bv, bf)
+    assert inside(v).sum() == 1
+    _, rep = unclip(v, f, WindingIndex.build(bv, bf), SurfaceIndex.build(bv, bf))
+    assert rep.faces_before == metrics.clipped_faces(v, f, inside).sum()

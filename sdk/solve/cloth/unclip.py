@@ -68,10 +68,14 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
     np.maximum.at(cap, F.ravel(), np.repeat(max_move * np.minimum(reach, np.median(reach)), 3))
     tested = np.ones(len(F), bool)
     d = surface.query(x)[0]
+    # corners known to be outside bound their faces' points; the few the solver leaves inside
+    # (and the far ones, untested) do not
+    out = d < reach.max(initial=0.0)
+    out[out] = np.abs(winding(x[out])) <= 0.5
     start = x.copy()
     first = last = done = 0
     for done in range(1, rounds + 1):
-        S, fv, inside = _inside_samples(x, d, F[tested & (d[F].min(axis=1) < reach)], winding)
+        S, fv, inside = _inside_samples(x, d, out, F[tested & (d[F].min(axis=1) < reach)], winding)
         hit = inside.any(axis=1)
         last = int(hit.sum())
         if done == 1:
@@ -83,6 +87,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
         ok = (np.abs(winding(new)) <= 0.5) & np.any(new != x[ids], axis=1)
         x[ids[ok]] = new[ok]
         d[ids[ok]] = surface.query(new[ok])[0]
+        out[ids[ok]] = True
         moved = np.zeros(n, bool)
         moved[ids[ok]] = True
         tested = moved[F].any(axis=1)
@@ -99,19 +104,20 @@ def _capped(origin, target, radius):
     return origin + off * np.minimum(1.0, radius / np.maximum(length, 1e-12))[:, None]
 
 
-def _inside_samples(x, d, fv, winding):
+def _inside_samples(x, d, out, fv, winding):
     """Sample points (K,7,3) of the faces with corners fv (K,3) and which are inside (K,7).
 
-    Distance to the surface is 1-Lipschitz: a point nearer an outside corner than that
-    corner's distance d to the surface is on the corner's side of it, so only the points
-    outside every corner's empty ball go to the (costly) winding number.  The closest-point
-    index's d is a distance to a real surface point, at most the true one plus its sampling
-    error: the balls are shrunk to be safe."""
+    Only points that may be inside go to the (costly) winding number: distance to the surface
+    is 1-Lipschitz, so a point nearer a corner outside the character (``out``) than that
+    corner's distance d to the surface is on the corner's side of it.  d comes from the
+    closest-point index, exact only up to its sample spacing, so the balls are shrunk (5 % and
+    0.1 mm); the thin corpus robot's big box faces still hid 2 of its drape's 470 clipped faces.
+    """
     from ...metrics import FACE_SAMPLE_BARY
 
     S = np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, x[fv])
-    ball = 0.95 * d[fv] - 1e-4
     gap = np.linalg.norm(S[:, :, None, :] - x[fv][:, None, :, :], axis=3)
+    ball = np.where(out[fv], 0.95 * d[fv] - 1e-4, -np.inf)
     maybe = (gap >= ball[:, None, :]).all(axis=2)
     inside = np.zeros(maybe.shape, bool)
     inside[maybe] = np.abs(winding(S[maybe])) > 0.5
