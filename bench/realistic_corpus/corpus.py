@@ -102,7 +102,7 @@ PAIRS = [Pair(*p) for p in [
 
 def write_obj(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:
     """Plain OBJ (v / f lines), written atomically."""
-    tmp = path + ".tmp"
+    tmp = f"{path}.{os.getpid()}.tmp"   # per process: two benches may materialise a pair at once
     with open(tmp, "w") as f:
         f.write("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices))
         f.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))

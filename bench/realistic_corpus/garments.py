@@ -220,7 +220,7 @@ def make_garment(spec: GarmentSpec, body, shared: str, cache_dir: str) -> Corpus
         if not np.all(np.isfinite(d["vertices"])):
             raise RuntimeError(f"{spec.name}: generated garment is not finite")
         os.makedirs(cache_dir, exist_ok=True)
-        tmp = path + ".tmp.npz"
+        tmp = f"{path}.{os.getpid()}.tmp.npz"
         np.savez(tmp, **{k: v for k, v in d.items() if k != "info"}, info=json.dumps(d["info"], default=float))
         os.replace(tmp, path)
     V = np.asarray(d["vertices"], np.float64)
