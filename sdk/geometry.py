@@ -6,7 +6,6 @@ what real characters are. Units are whatever the inputs use (metres in the SDK).
 from __future__ import annotations
 
 import itertools
-
 from dataclasses import dataclass, field
 
 import numpy as np

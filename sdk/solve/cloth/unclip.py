@@ -36,8 +36,8 @@ UNCLIP_MAX_MOVE = 0.5
 
 @dataclass
 class UnclipReport:
-    """faces_before / faces_after: faces with a sample point inside (winding number) at the
-    first and last test; rounds run; vertices_moved; max_move_m (the farthest a corner went)."""
+    """faces_before / faces_after: faces with a sample point inside (winding number) before and
+    after; rounds: rounds of moves; vertices_moved; max_move_m (the farthest a corner went)."""
 
     faces_before: int
     faces_after: int
@@ -67,22 +67,24 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
     cap = np.zeros(n)
     np.maximum.at(cap, F.ravel(), np.repeat(max_move * np.minimum(reach, np.median(reach)), 3))
     tested = np.ones(len(F), bool)
+    clipped = np.zeros(len(F), bool)
     d = surface.query(x)[0]
     # corners known to be outside bound their faces' points; the few the solver leaves inside
     # (and the far ones, untested) do not
     out = d < reach.max(initial=0.0)
     out[out] = np.abs(winding(x[out])) <= 0.5
     start = x.copy()
-    first = last = done = 0
-    for done in range(1, rounds + 1):
-        S, fv, inside = _inside_samples(x, d, out, F[tested & (d[F].min(axis=1) < reach)], winding)
-        hit = inside.any(axis=1)
-        last = int(hit.sum())
-        if done == 1:
-            first = last
-        if not last:
+    first = done = 0
+    for k in range(rounds + 1):
+        near = np.nonzero(tested & (d[F].min(axis=1) < reach))[0]
+        S, inside = _inside_samples(x, d, out, F[near], winding)
+        clipped[tested] = False
+        clipped[near] = inside.any(axis=1)
+        first = int(clipped.sum()) if k == 0 else first
+        if k == rounds or not clipped[near].any():
             break
-        step, ids = _corner_steps(S, fv, inside, surface, margin, n, can)
+        done = k + 1
+        step, ids = _corner_steps(S, F[near], inside, surface, margin, n, can)
         new = _capped(start[ids], x[ids] + step, cap[ids])
         ok = (np.abs(winding(new)) <= 0.5) & np.any(new != x[ids], axis=1)
         x[ids[ok]] = new[ok]
@@ -94,7 +96,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
         if not tested.any():
             break
     moved = np.linalg.norm(x - start, axis=1)
-    return x, UnclipReport(first, last, done, int((moved > 0).sum()), float(moved.max(initial=0.0)))
+    return x, UnclipReport(first, int(clipped.sum()), done, int((moved > 0).sum()), float(moved.max(initial=0.0)))
 
 
 def _capped(origin, target, radius):
@@ -105,7 +107,7 @@ def _capped(origin, target, radius):
 
 
 def _inside_samples(x, d, out, fv, winding):
-    """Sample points (K,7,3) of the faces with corners fv (K,3) and which are inside (K,7).
+    """Sample points (K,7,3) of the faces with corners fv (K,3), and which are inside (K,7).
 
     Only points that may be inside go to the (costly) winding number: distance to the surface
     is 1-Lipschitz, so a point nearer a corner outside the character (``out``) than that
@@ -121,7 +123,7 @@ def _inside_samples(x, d, out, fv, winding):
     maybe = (gap >= ball[:, None, :]).all(axis=2)
     inside = np.zeros(maybe.shape, bool)
     inside[maybe] = np.abs(winding(S[maybe])) > 0.5
-    return S, fv, inside
+    return S, inside
 
 
 def _corner_steps(S, fv, inside, surface, margin, n, can):
