@@ -100,3 +100,17 @@ def test_unclip_finds_the_faces_of_a_corner_the_solver_left_inside():
     assert inside(v).sum() == 1
     _, rep = unclip(v, f, WindingIndex.build(bv, bf), SurfaceIndex.build(bv, bf))
     assert rep.faces_before == metrics.clipped_faces(v, f, inside).sum()
+
+
+def test_each_distinct_sample_point_is_tested_once():
+    """Two faces sharing an edge share its two third-points: 2 per edge + 1 per face."""
+    from sdk.metrics import FACE_SAMPLE_BARY
+    from sdk.solve.cloth.unclip import _point_keys
+
+    v, f = _strip_over_the_edge()
+    keys = _point_keys(f, len(v))
+    edges = np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    assert len(np.unique(keys)) == 2 * len(edges) + len(f)
+    pts = np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, v[f]).reshape(-1, 3)
+    _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+    np.testing.assert_allclose(pts, pts[first][inv], atol=1e-15)

@@ -114,6 +114,8 @@ def _inside_samples(x, d, out, fv, winding):
     corner's distance d to the surface is on the corner's side of it.  d comes from the
     closest-point index, exact only up to its sample spacing, so the balls are shrunk (5 % and
     0.1 mm); the thin corpus robot's big box faces still hid 2 of its drape's 470 clipped faces.
+    A point on an edge is the same for both faces of the edge: it is tested once, unless both
+    faces' corners rule it out (the balls are not certified, so one face's word is not enough).
     """
     from ...metrics import FACE_SAMPLE_BARY
 
@@ -121,9 +123,30 @@ def _inside_samples(x, d, out, fv, winding):
     gap = np.linalg.norm(S[:, :, None, :] - x[fv][:, None, :, :], axis=3)
     ball = np.where(out[fv], 0.95 * d[fv] - 1e-4, -np.inf)
     maybe = (gap >= ball[:, None, :]).all(axis=2)
-    inside = np.zeros(maybe.shape, bool)
-    inside[maybe] = np.abs(winding(S[maybe])) > 0.5
-    return S, inside
+    key = _point_keys(fv, len(x))
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    keep = np.zeros(len(first), bool)
+    np.logical_or.at(keep, inv, maybe.ravel())
+    hit = np.zeros(len(first), bool)
+    hit[keep] = np.abs(winding(S.reshape(-1, 3)[first[keep]])) > 0.5
+    return S, hit[inv].reshape(maybe.shape)
+
+
+def _point_keys(fv, n):
+    """(K*7,) int64: one id per distinct sample point of the faces fv (K,3): an edge point by its
+    edge (sorted corners) and which third of it; a centroid by its face."""
+    from ...metrics import FACE_SAMPLE_BARY
+
+    b = np.broadcast_to(FACE_SAMPLE_BARY, (len(fv), 7, 3))
+    on_edge = (b == 0).any(axis=2)
+    # the edge's corners are the two with weight; the point is the third nearer the smaller id
+    w = np.where(b > 0, fv[:, None, :], n)
+    lo = w.min(axis=2)
+    hi = np.where(b > 0, fv[:, None, :], -1).max(axis=2)
+    near_lo = (np.where(fv[:, None, :] == lo[..., None], b, 0).sum(axis=2) > 0.5)
+    edge_key = ((lo.astype(np.int64) * n + hi) * 2 + near_lo)
+    face_key = (np.int64(n) * n * 2) + np.arange(len(fv))[:, None]
+    return np.where(on_edge, edge_key, face_key).ravel()
 
 
 def _corner_steps(S, fv, inside, surface, margin, n, can):
