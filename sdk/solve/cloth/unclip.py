@@ -14,12 +14,12 @@ in.  Lengths in metres.
 
 The winding number alone decides "inside" here (|w| > 1/2: parts wound inwards count too).
 Cloth that only the voxel enclosure rule calls inside sits in crevices walled in by parts
-along the axes, outside every part; its closest surface point leads deeper into the crevice,
+along the grid rays, outside every part; its closest surface point leads deeper into the crevice,
 so it is left alone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -46,8 +46,7 @@ class UnclipReport:
     max_move_m: float
 
     def to_dict(self) -> dict:
-        return dict(faces_before=self.faces_before, faces_after=self.faces_after, rounds=self.rounds,
-                    vertices_moved=self.vertices_moved, max_move_m=self.max_move_m)
+        return asdict(self)
 
 
 def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARGIN,
