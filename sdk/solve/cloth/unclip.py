@@ -23,6 +23,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .step import capped_offsets
+
 #: m: where a face's sample point ends, outside the character surface
 UNCLIP_MARGIN = 0.0015
 #: rounds of test-and-move (each tests only the faces next to the corners moved last round)
@@ -84,25 +86,18 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
             break
         done = k + 1
         step, ids = _corner_steps(S, F[near], inside, surface, margin, n, can)
-        new = _capped(start[ids], x[ids] + step, cap[ids])
+        new = start[ids] + capped_offsets(x[ids] + step - start[ids], cap[ids])
         ok = (np.abs(winding(new)) <= 0.5) & np.any(new != x[ids], axis=1)
         x[ids[ok]] = new[ok]
         d[ids[ok]] = surface.query(new[ok])[0]
         out[ids[ok]] = True
-        moved = np.zeros(n, bool)
-        moved[ids[ok]] = True
-        tested = moved[F].any(axis=1)
+        changed = np.zeros(n, bool)
+        changed[ids[ok]] = True
+        tested = changed[F].any(axis=1)
         if not tested.any():
             break
     moved = np.linalg.norm(x - start, axis=1)
     return x, UnclipReport(first, int(clipped.sum()), done, int((moved > 0).sum()), float(moved.max(initial=0.0)))
-
-
-def _capped(origin, target, radius):
-    """target (K,3) pulled back onto the ball of ``radius`` (K,) about origin (K,3) where beyond it."""
-    off = target - origin
-    length = np.linalg.norm(off, axis=1)
-    return origin + off * np.minimum(1.0, radius / np.maximum(length, 1e-12))[:, None]
 
 
 def _inside_samples(x, d, out, fv, winding):
@@ -136,16 +131,16 @@ def _point_keys(fv, n):
     edge (sorted corners) and which third of it; a centroid by its face."""
     from ...metrics import FACE_SAMPLE_BARY
 
-    b = np.broadcast_to(FACE_SAMPLE_BARY, (len(fv), 7, 3))
-    on_edge = (b == 0).any(axis=2)
-    # the edge's corners are the two with weight; the point is the third nearer the smaller id
-    w = np.where(b > 0, fv[:, None, :], n)
-    lo = w.min(axis=2)
-    hi = np.where(b > 0, fv[:, None, :], -1).max(axis=2)
-    near_lo = (np.where(fv[:, None, :] == lo[..., None], b, 0).sum(axis=2) > 0.5)
-    edge_key = ((lo.astype(np.int64) * n + hi) * 2 + near_lo)
-    face_key = (np.int64(n) * n * 2) + np.arange(len(fv))[:, None]
-    return np.where(on_edge, edge_key, face_key).ravel()
+    keys = np.empty((len(fv), len(FACE_SAMPLE_BARY)), np.int64)
+    for s, b in enumerate(FACE_SAMPLE_BARY):
+        p, q = np.nonzero(b)[0][:2]
+        if b.all():                                   # the centroid: its face's own
+            keys[:, s] = 2 * np.int64(n) * n + np.arange(len(fv))
+            continue
+        lo, hi = np.minimum(fv[:, p], fv[:, q]), np.maximum(fv[:, p], fv[:, q])
+        nearer = fv[:, p] if b[p] > b[q] else fv[:, q]
+        keys[:, s] = (lo.astype(np.int64) * n + hi) * 2 + (nearer == lo)
+    return keys.ravel()
 
 
 def _corner_steps(S, fv, inside, surface, margin, n, can):
