@@ -162,6 +162,11 @@ def summarise(rows: list, variants: list) -> dict:
         ok = [r for r in rs if r.get("ok") and r.get("finite")]
         med = (lambda k: float(np.median([r[k] for r in ok])) if ok else None)
         turned = [r[v] for r in rows if v in r and r["yaw_deg"] != 0]
+        # the no-penetration of the fit: the proxy fitted inside the garment clips at
+        # most as few of its faces as a drape may (SDK manifests from fit_metrics on; older
+        # trees do not report it)
+        fit = [r["sdk_metrics"]["fit_clipping_faces"] for r in ok
+               if (r.get("sdk_metrics") or {}).get("fit_clipping_faces") is not None]
         out[v] = {"cases": len(rs), "success": int(sum(r["success"] for r in rs)),
                   "dressed": len(ok), "success_rate": float(np.mean([r["success"] for r in rs])) if rs else None,
                   "pass_clipping": int(sum(r.get("clipping_faces", 1) <= LIMITS["clipping_faces"] for r in ok)),
@@ -176,6 +181,8 @@ def summarise(rows: list, variants: list) -> dict:
                                               for row in rows if v in row and row["yaw_deg"] == 0)),
                   "median_clipping_faces": med("clipping_faces"), "median_poke_mm": med("poke_mm"),
                   "median_strain_mean": med("strain_mean"), "median_slid": med("slid"),
+                  "fit_measured": len(fit), "pass_fit_no_penetration": int(sum(f <= LIMITS["clipping_faces"] for f in fit)),
+                  "median_fit_clipping_faces": float(np.median(fit)) if fit else None,
                   "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}
     return out
 

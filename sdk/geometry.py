@@ -254,10 +254,13 @@ class WindingIndex:
         # radius: farthest triangle corner from the centre, via per-face max corner distance
         # bounded by centroid distance + face size (cheap, conservative)
         fsize = np.linalg.norm(tri - cen[:, None], axis=2).max(1)
-        radius = np.zeros(len(start))
-        for n in range(len(start)):  # nodes ~ 2F/leaf; vectorised inside
-            ids = so[start[n]:stop[n]]
-            radius[n] = (np.linalg.norm(cen[ids] - centre[n], axis=1) + fsize[ids]).max()
+        # every (node, face below it) pair at once: F x depth pairs, one reduceat over nodes
+        # (a Python loop over the ~2F/leaf nodes was 0.4 s on a 27k-face character)
+        cnt = stop - start
+        node = np.repeat(np.arange(len(start)), cnt)
+        ids = so[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt - start, cnt)]
+        reach = np.linalg.norm(cen[ids] - centre[node], axis=1) + fsize[ids]
+        radius = np.maximum.reduceat(reach, np.cumsum(cnt) - cnt)
         return cls(V, F, order, start, stop, child, centre, radius, dipole, beta)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:

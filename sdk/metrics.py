@@ -136,13 +136,16 @@ def face_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, tri)
 
 
-def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> np.ndarray:
+def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester,
+                  depth: SurfaceIndex | None = None, tol: float = 0.0) -> np.ndarray:
     """(F,) bool: garment triangles with any of their 7 sample points (:func:`face_samples`)
     inside the character (``inside``: the character's :class:`InsideTester`). Catches a face
     that passes through a limb while all three of its vertices stay outside.
 
     The edge samples (at 1/3 and 2/3) are shared by the two faces of an edge: each is tested
-    once (4 points per face instead of 7 on a closed mesh)."""
+    once (4 points per face instead of 7 on a closed mesh). ``depth`` (the body's SurfaceIndex)
+    and ``tol`` m: a point counts only when it is also more than tol from the body's surface
+    (a cloth resting on the body touches it)."""
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     if len(F) == 0:
@@ -152,6 +155,8 @@ def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester)
     a, b = V[E[:, 0]], V[E[:, 1]]
     P = np.concatenate([(2 * a + b) / 3, (a + 2 * b) / 3, V[F].mean(axis=1)])
     hit = inside(P)
+    if depth is not None and hit.any():
+        hit[hit] = depth.query(P[hit])[0] > tol
     edge_hit = hit[:len(E)] | hit[len(E):2 * len(E)]
     return edge_hit[inv.reshape(-1, 3)].any(axis=1) | hit[2 * len(E):]
 

@@ -513,3 +513,22 @@ def dressing_metrics(verts: list, garments, character, colliders: CharacterColli
             slids.append(sl)
     out["slid"] = float(max(slids)) if slids else None
     return out
+
+
+#: m: a garment point this little inside the proxy fitted in it touches the proxy (fit_metrics)
+FIT_TOUCH = 0.002
+
+
+def fit_metrics(outfit: Outfit, gfit: ProxyFit, body) -> dict:
+    """How well the proxy fitted inside the garments sits inside them, as a viewer of the
+    preview's first row sees it: ``fit_clipping_faces``, the share of garment triangles (rest
+    shape, as given) with a sample point inside that proxy by more than ``FIT_TOUCH`` (the
+    proxy bursting through the cloth, :func:`sdk.metrics.clipped_faces`); cloth resting on the
+    proxy touches it, it is not clipped."""
+    from . import metrics as M
+    from .geometry import InsideTester, SurfaceIndex
+
+    proxy = gfit.vertices(body)
+    clipped = M.clipped_faces(outfit.vertices, outfit.faces, InsideTester.build(proxy, body.faces),
+                              SurfaceIndex.build(proxy, body.faces), FIT_TOUCH)
+    return {"fit_clipping_faces": float(clipped.mean()), "fit_clipping_faces_count": int(clipped.sum())}

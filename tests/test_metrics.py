@@ -2,7 +2,7 @@ import numpy as np
 import trimesh
 
 from sdk import metrics
-from sdk.geometry import InsideTester, WindingIndex, closest_point_on_triangles
+from sdk.geometry import InsideTester, SurfaceIndex, WindingIndex, closest_point_on_triangles
 
 from conftest import external
 
@@ -186,6 +186,19 @@ def test_clipping_faces_and_poke_through_known_counts():
     GV0, _ = _grid_box(0.16, 5)
     assert metrics.clipping_faces(GV0, GF, inside) == 0.0
     assert metrics.poke_through(GV0, GF, CV, inside)["count"] == 0
+
+
+def test_clipped_faces_touch_tolerance():
+    """A sample point counts only when it is deeper than ``tol`` under the body's surface: the
+    dent's faces reach 3.3 mm (a dented corner's 2/3 sample) to 10 mm (the dent's own faces)."""
+    CV, CF, GV, GF, dent = _dented_box_case()
+    inside, surface = InsideTester.build(CV, CF), SurfaceIndex.build(CV, CF)
+    every = metrics.clipped_faces(GV, GF, inside)
+    assert (metrics.clipped_faces(GV, GF, inside, surface, 0.002) == every).all()
+    deep = metrics.clipped_faces(GV, GF, inside, surface, 0.005)
+    inner = np.isin(GF, np.nonzero(dent)[0]).all(axis=1)      # all three corners 1 cm down
+    assert inner.sum() > 0 and (deep >= inner).all() and deep.sum() < every.sum()
+    assert not metrics.clipped_faces(GV, GF, inside, surface, 0.011).any()
 
 
 def test_poke_through_ignores_uncovered_body_and_winding():

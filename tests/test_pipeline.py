@@ -41,6 +41,8 @@ def test_dressed_garment_does_not_clip_the_character(run):
     res, _, _ = run
     assert res.metrics["interpenetration_ratio"] < 0.02
     assert res.metrics["demo_tshirt.mean_abs_strain"] < 0.08
+    # the proxy fitted inside the t-shirt (the preview's first row) passes through few of its faces
+    assert 0 <= res.metrics["fit_clipping_faces_count"] <= 0.01 * len(res.garments[0].faces)
 
 
 def test_manifest_and_preview(run):
