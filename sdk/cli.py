@@ -320,6 +320,10 @@ def _fmt_metric(key: str, v) -> tuple[str, str]:
         return f"{key[:-15]}: p95 |strain|", f"{100 * v:.2f} %"
     if key == "character_fit_chamfer":
         return "character fit Chamfer / height^2", f"{v:.2e}"
+    if key == "clipping_faces":
+        return "clipping faces (cloth through the character)", f"{100 * v:.2f} %"
+    if key == "fit_clipping_faces":
+        return "fit clipping faces (fitted proxy through the garment)", f"{100 * v:.2f} %"
     if key == "proxy_outside_garment":   # a count of covered proxy vertices (garment fit), not a share
         return "proxy vertices outside the garment (fit)", str(int(v))
     if key.endswith("_mm"):

@@ -428,6 +428,106 @@ class VoxelInside:
 
 
 @dataclass
+class SegmentIndex:
+    """Certifies that straight segments meet no triangle of a mesh (then, on a closed surface,
+    both ends have the same winding number: it only changes across the surface).
+
+    Every triangle is covered by the points of its barycentric grid, fine enough that each of
+    its points is within ``radius`` of one. A triangle that meets a segment has a point within
+    half the segment's length of its midpoint, so a grid point within that plus ``radius``:
+    when the midpoint's ``k`` nearest grid points reach farther than that, their triangles are
+    all the ones the segment can meet, and a conservative exact test against them decides
+    (touching, coplanar and degenerate cases count as meeting). Metres."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    sample_face: np.ndarray
+    tree: cKDTree
+    radius: float
+
+    @classmethod
+    def build(cls, vertices, faces, spacing: float = 0.006, max_split: int = 64) -> "SegmentIndex":
+        V = np.asarray(vertices, np.float64)
+        F = np.asarray(faces, np.int64)
+        tri = V[F]
+        longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+        n = np.clip(np.ceil(longest / spacing), 1, max_split).astype(np.int64)
+        pts, fid = [], []
+        for k in np.unique(n):
+            sel = np.nonzero(n == k)[0]
+            ij = np.array([(i, j) for i in range(k + 1) for j in range(k + 1 - i)], np.float64) / k
+            bary = np.column_stack([1 - ij.sum(1), ij])
+            pts.append(np.einsum("gk,fkd->fgd", bary, tri[sel]).reshape(-1, 3))
+            fid.append(np.repeat(sel, len(bary)))
+        # a point of a sub-triangle (edges 1/n of the face's) is within its longest edge of a corner
+        radius = float((longest / n).max(initial=0.0))
+        return cls(V, F, np.concatenate(fid), cKDTree(np.concatenate(pts)), radius)
+
+    def clear(self, a: np.ndarray, b: np.ndarray, k: int = 32) -> np.ndarray:
+        """(M,) bool: segment a[i] -> b[i] (M,3 each) certainly meets no triangle. Rows whose
+        ``k`` nearest grid points do not cover their ball (a long segment, two sheets of
+        surface near it) are asked again with 4k."""
+        a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+        ok, covered = self._clear(a, b, k)
+        again = np.nonzero(~covered)[0]
+        if len(again) and k < len(self.sample_face):
+            ok[again] = self._clear(a[again], b[again], 4 * k)[0]
+        return ok
+
+    def _clear(self, a, b, k):
+        """(clear (M,), covered (M,)): covered rows' k nearest grid points reach past the ball."""
+        reach = (0.5 * np.linalg.norm(b - a, axis=1) + self.radius) * (1 + 1e-9)
+        k = min(k, len(self.sample_face))
+        d, idx = self.tree.query(0.5 * (a + b), k=k)
+        d, idx = d.reshape(len(a), k), idx.reshape(len(a), k)
+        covered = d[:, -1] > reach if k < len(self.sample_face) else np.ones(len(a), bool)
+        row, col = np.nonzero((d <= reach[:, None]) & covered[:, None])
+        # a face seen through several of its grid points is tested once per row
+        pair = np.unique(row * np.int64(len(self.faces)) + self.sample_face[idx[row, col]])
+        row, face = pair // len(self.faces), pair % len(self.faces)
+        ok = covered.copy()
+        ok[row[_segment_may_meet(a[row], b[row], self.vertices[self.faces[face]])]] = False
+        return ok, covered
+
+
+def inside_by_groups(points: np.ndarray, links: np.ndarray, segments: SegmentIndex, test) -> np.ndarray:
+    """``test(points)`` (an inside test whose answer only changes across the surface of
+    ``segments``' closed mesh) evaluated once per group of points joined by ``links`` (L,2)
+    whose segments meet no triangle, the group's answer given to all its points."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    P = np.asarray(points, np.float64)
+    L = np.asarray(links, np.int64).reshape(-1, 2)
+    ok = segments.clear(P[L[:, 0]], P[L[:, 1]]) if len(L) else np.zeros(0, bool)
+    A = coo_matrix((np.ones(int(ok.sum())), (L[ok, 0], L[ok, 1])), shape=(len(P), len(P)))
+    _, group = connected_components(A, directed=False)
+    _, seed = np.unique(group, return_index=True)
+    return np.asarray(test(P[seed]), bool)[group]
+
+
+def _segment_may_meet(a, b, tri) -> np.ndarray:
+    """(M,) bool, conservative: segment a -> b may meet triangle tri (M,3,3) (False only when
+    both ends are strictly on one side of its plane, or the line passes strictly beside one of
+    its edges, by more than a relative 1e-9)."""
+    c0, c1, c2 = tri[:, 0], tri[:, 1], tri[:, 2]
+    nrm = np.cross(c1 - c0, c2 - c0)
+    sa = np.einsum("ij,ij->i", nrm, a - c0)
+    sb = np.einsum("ij,ij->i", nrm, b - c0)
+    scale = np.linalg.norm(nrm, axis=1) * (np.linalg.norm(a - c0, axis=1) + np.linalg.norm(b - c0, axis=1))
+    tp = 1e-9 * scale
+    apart = ((sa > tp) & (sb > tp)) | ((sa < -tp) & (sb < -tp))
+    e = b - a
+    r0, r1, r2 = c0 - a, c1 - a, c2 - a
+    s = np.stack([np.einsum("ij,ij->i", e, np.cross(r0, r1)), np.einsum("ij,ij->i", e, np.cross(r1, r2)),
+                  np.einsum("ij,ij->i", e, np.cross(r2, r0))])
+    reach = np.maximum(np.maximum(np.linalg.norm(r0, axis=1), np.linalg.norm(r1, axis=1)), np.linalg.norm(r2, axis=1))
+    t2 = 1e-9 * np.linalg.norm(e, axis=1) * reach * reach
+    beside = (s.min(0) < -t2) & (s.max(0) > t2)
+    return ~(apart | beside)
+
+
+@dataclass
 class InsideTester:
     """The SDK's inside test: generalized winding number, OR the voxel test for meshes that are
     not one closed, consistently wound surface.
@@ -443,6 +543,7 @@ class InsideTester:
 
     winding: WindingIndex
     voxels: VoxelInside | None
+    segments: SegmentIndex | None = None    # built by the first :meth:`along` (closed surfaces)
 
     @classmethod
     def build(cls, vertices, faces) -> "InsideTester":
@@ -454,3 +555,17 @@ class InsideTester:
     def __call__(self, points: np.ndarray) -> np.ndarray:
         inside = self.winding(points) > 0.5
         return inside if self.voxels is None else inside | self.voxels(points)
+
+    def along(self, points: np.ndarray, links: np.ndarray) -> np.ndarray:
+        """The same as calling the tester on ``points`` (M,3), given ``links`` (L,2): pairs of
+        points joined by a straight segment (a cloth edge; a face's sample point and a corner).
+        On a closed surface points joined by segments that meet no triangle share one answer
+        (:func:`inside_by_groups`), so the winding number runs once per group, not per point
+        (the demo drape's 43k face samples: 1.8 s by winding number alone). Open surfaces
+        (voxel test) test every point."""
+        P = np.asarray(points, np.float64)
+        if self.voxels is not None or len(P) == 0:
+            return self(P)
+        if self.segments is None:
+            self.segments = SegmentIndex.build(self.winding.vertices, self.winding.faces)
+        return inside_by_groups(P, links, self.segments, self)

@@ -137,28 +137,41 @@ def face_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester,
-                  depth: SurfaceIndex | None = None, tol: float = 0.0) -> np.ndarray:
+                  depth: SurfaceIndex | None = None, tol: float = 0.0, with_vertices: bool = False):
     """(F,) bool: garment triangles with any of their 7 sample points (:func:`face_samples`)
     inside the character (``inside``: the character's :class:`InsideTester`). Catches a face
     that passes through a limb while all three of its vertices stay outside.
 
     The edge samples (at 1/3 and 2/3) are shared by the two faces of an edge: each is tested
-    once (4 points per face instead of 7 on a closed mesh). ``depth`` (the body's SurfaceIndex)
-    and ``tol`` m: a point counts only when it is also more than tol from the body's surface
-    (a cloth resting on the body touches it)."""
+    once (4 points per face instead of 7 on a closed mesh), together with the vertices, joined
+    along each edge through its two points and from each centroid to its nearest corner
+    (:meth:`InsideTester.along`).
+    ``depth`` (the body's SurfaceIndex) and ``tol`` m: a point counts only when it is also
+    more than tol from the body's surface (a cloth resting on the body touches it).
+    ``with_vertices``: also return which vertices are inside, (F,) and (N,)."""
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     if len(F) == 0:
-        return np.zeros(0, dtype=bool)
+        none = np.zeros(0, dtype=bool)
+        return (none, inside(V)) if with_vertices else none
     fe = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     E, inv = np.unique(fe, axis=0, return_inverse=True)
     a, b = V[E[:, 0]], V[E[:, 1]]
-    P = np.concatenate([(2 * a + b) / 3, (a + 2 * b) / 3, V[F].mean(axis=1)])
-    hit = inside(P)
+    C = V[F].mean(axis=1)
+    P = np.concatenate([V, (2 * a + b) / 3, (a + 2 * b) / 3, C])
+    near = F[np.arange(len(F)), np.argmin(np.linalg.norm(V[F] - C[:, None], axis=2), axis=1)]
+    n, m = len(V), len(E)
+    # each edge a chain of three short links through its two points; a centroid to its corner
+    p1, p2 = n + np.arange(m), n + m + np.arange(m)
+    links = np.concatenate([np.column_stack([E[:, 0], p1]), np.column_stack([p1, p2]),
+                            np.column_stack([p2, E[:, 1]]), np.column_stack([near, n + 2 * m + np.arange(len(F))])])
+    all_in = inside.along(P, links)
+    vin, hit = all_in[:n], all_in[n:]
     if depth is not None and hit.any():
-        hit[hit] = depth.query(P[hit])[0] > tol
-    edge_hit = hit[:len(E)] | hit[len(E):2 * len(E)]
-    return edge_hit[inv.reshape(-1, 3)].any(axis=1) | hit[2 * len(E):]
+        hit[hit] = depth.query(P[n:][hit])[0] > tol
+    edge_hit = hit[:m] | hit[m:2 * m]
+    clipped = edge_hit[inv.reshape(-1, 3)].any(axis=1) | hit[2 * m:]
+    return (clipped, vin) if with_vertices else clipped
 
 
 def clipping_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester) -> float:

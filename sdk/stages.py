@@ -488,8 +488,8 @@ def dressing_metrics(verts: list, garments, character, colliders: CharacterColli
     out = {}
     allv = np.concatenate(verts)
     allf = np.concatenate([g.faces + o for g, o in zip(garments, np.cumsum([0] + [len(v) for v in verts])[:-1])])
-    out["interpenetration_ratio"] = float(tester(allv).mean())
-    clipped = M.clipped_faces(allv, allf, tester)
+    clipped, vin = M.clipped_faces(allv, allf, tester, with_vertices=True)
+    out["interpenetration_ratio"] = float(vin.mean())
     out["clipping_faces"] = float(clipped.mean())
     out["clipping_faces_count"] = int(clipped.sum())
     poke = M.poke_through(allv, allf, character.vertices, tester)

@@ -96,3 +96,50 @@ def test_enclosure_rule_only_adds_outside_voxels_on_a_closed_character():
     w = WindingIndex.build(c.vertices, c.faces)
     for ijk in (by_axes, added):
         assert (w(with_rule.origin + (ijk + 0.5) * with_rule.h) < 0.5).all()
+
+
+def test_segment_index_never_clears_a_segment_through_the_surface():
+    """Segments from random points to points near a sphere's surface: every one that crosses
+    it (its ends on two sides, by radius) is refused; most of the rest are certified."""
+    from sdk.geometry import SegmentIndex
+
+    v, f = _sphere()
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    r = np.abs(np.einsum("ij,ij->i", n / np.linalg.norm(n, axis=1, keepdims=True), v[f[:, 0]])).min()
+    assert 0.18 < r < 0.2                          # the faceted sphere lies between r and 0.2
+    idx = SegmentIndex.build(v, f, spacing=0.01)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(4000, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = a + rng.normal(scale=0.3, size=a.shape) * 0.1
+    a, b = a * rng.uniform(0.9 * r, 1.1 * 0.2, (4000, 1)), b * rng.uniform(0.9 * r, 1.1 * 0.2, (4000, 1))
+    ok = idx.clear(a, b)
+    ra, rb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    crossing = ((ra < r) & (rb > 0.2)) | ((rb < r) & (ra > 0.2))
+    assert crossing.sum() > 200 and not ok[crossing].any()
+    same = ((ra < 0.98 * r) & (rb < 0.98 * r)) | ((ra > 0.2) & (rb > 0.2)) & (np.linalg.norm(a - b, axis=1) < 0.03)
+    assert ok[same].mean() > 0.5
+    # a segment along a face, or touching an edge, is not certified
+    c = v[f[0]]
+    assert not idx.clear(c[:1], c[1:2]).any()
+    assert not idx.clear((c[:1] + c[1:2]) / 2 * 1.1, (c[:1] + c[1:2]) / 2 * 0.9).any()
+
+
+def test_along_gives_the_testers_answer_on_a_closed_surface():
+    """InsideTester.along (points joined by segments that meet no triangle share one answer)
+    gives the tester's own answer for points near the surface on both sides of it, joined in
+    chains of short links as cloth edges are."""
+    from sdk.geometry import InsideTester
+
+    v, f = _sphere()
+    tester = InsideTester.build(v, f)
+    assert tester.voxels is None
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(3000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pts = d * rng.uniform(0.17, 0.23, (3000, 1))
+    links = np.column_stack([np.arange(2999), np.arange(1, 3000)])
+    links = np.concatenate([links, rng.integers(0, 3000, (3000, 2))])
+    want = tester(pts)
+    assert (tester.along(pts, links) == want).all() and 0.2 < want.mean() < 0.8
+    assert tester.segments is not None

@@ -3,7 +3,7 @@ import numpy as np
 import trimesh
 
 from sdk import metrics
-from sdk.geometry import InsideTester, SurfaceIndex, WindingIndex
+from sdk.geometry import InsideTester, SegmentIndex, SurfaceIndex, WindingIndex
 from sdk.solve.cloth.unclip import UNCLIP_MARGIN, unclip
 
 
@@ -46,6 +46,10 @@ def test_unclip_lifts_faces_across_a_sharp_edge_and_moves_nothing_else():
     assert rep.vertices_moved == int((moved > 0).sum())
     # the input is not modified
     assert np.array_equal(v, _strip_over_the_edge()[0])
+    # a closed body's segment index (points take their corner's answer) changes nothing
+    same, rep2 = unclip(v, f, WindingIndex.build(bv, bf), SurfaceIndex.build(bv, bf),
+                        segments=SegmentIndex.build(bv, bf))
+    assert np.array_equal(same, out) and rep2 == rep
 
 
 def test_unclip_keeps_pinned_corners_and_a_clear_drape_as_it_is():

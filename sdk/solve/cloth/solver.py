@@ -687,12 +687,13 @@ def unclip_final(model: ClothModel, state: ClothState):
     seq = model.body
     if not model.opts.unclip or model.char_topo is None or seq.character_frames == 0:
         return None
-    from ...geometry import SurfaceIndex, WindingIndex
+    from ...geometry import SegmentIndex, SurfaceIndex, WindingIndex
 
     t = time.perf_counter()
     C, CF = seq.character_vertices, model.char_topo.faces
+    segments = SegmentIndex.build(C, CF) if model.char_topo.closed else None
     state.x, report = unclip(state.x, model.faces, WindingIndex.build(C, CF), SurfaceIndex.build(C, CF),
-                             movable=model.free)
+                             movable=model.free, segments=segments)
     if state.frames is not None:
         state.frames[-1] = state.x
     state.timings["unclip"] = time.perf_counter() - t

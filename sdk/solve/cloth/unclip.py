@@ -52,13 +52,16 @@ class UnclipReport:
 
 
 def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARGIN,
-           rounds: int = UNCLIP_ROUNDS, max_move: float = UNCLIP_MAX_MOVE):
+           rounds: int = UNCLIP_ROUNDS, max_move: float = UNCLIP_MAX_MOVE, segments=None):
     """Move cloth corners so no face sample point is inside the character.
 
     x (N,3) m cloth positions (not modified); faces (F,3); winding: the character's
     :class:`sdk.geometry.WindingIndex`; surface: its :class:`sdk.geometry.SurfaceIndex`;
     movable (N,) bool (hard-pinned corners stay; default all); max_move: a corner's farthest
-    move, x the longest edge of its faces (at most the median face's).  Returns (x (N,3), UnclipReport).
+    move, x the longest edge of its faces (at most the median face's); segments: the
+    character's :class:`sdk.geometry.SegmentIndex` when it is one closed surface (a sample
+    point then takes its nearest tested corner's answer where nothing lies between them: the
+    same answers, fewer winding numbers).  Returns (x (N,3), UnclipReport).
     """
     x = np.array(x, dtype=np.float64)
     F = np.asarray(faces, np.int64)
@@ -72,13 +75,14 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
     d = surface.query(x)[0]
     # corners known to be outside bound their faces' points; the few the solver leaves inside
     # (and the far ones, untested) do not
-    out = d < reach.max(initial=0.0)
+    known = d < reach.max(initial=0.0)
+    out = known.copy()
     out[out] = np.abs(winding(x[out])) <= 0.5
     start = x.copy()
     first = done = 0
     for k in range(rounds + 1):
         near = np.nonzero(tested & (d[F].min(axis=1) < reach))[0]
-        S, inside = _inside_samples(x, d, out, F[near], winding)
+        S, inside = _inside_samples(x, d, out, F[near], winding, segments, known)
         clipped[tested] = False
         clipped[near] = inside.any(axis=1)
         first = int(clipped.sum()) if k == 0 else first
@@ -91,6 +95,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
         x[ids[ok]] = new[ok]
         d[ids[ok]] = surface.query(new[ok])[0]
         out[ids[ok]] = True
+        known[ids[ok]] = True
         changed = np.zeros(n, bool)
         changed[ids[ok]] = True
         tested = changed[F].any(axis=1)
@@ -100,7 +105,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
     return x, UnclipReport(first, int(clipped.sum()), done, int((moved > 0).sum()), float(moved.max(initial=0.0)))
 
 
-def _inside_samples(x, d, out, fv, winding):
+def _inside_samples(x, d, out, fv, winding, segments=None, known=None):
     """Sample points (K,7,3) of the faces with corners fv (K,3), and which are inside (K,7).
 
     Only points that may be inside go to the (costly) winding number: distance to the surface
@@ -110,6 +115,9 @@ def _inside_samples(x, d, out, fv, winding):
     0.1 mm); the thin corpus robot's big box faces still hid 2 of its drape's 470 clipped faces.
     A point on an edge is the same for both faces of the edge: it is tested once, unless both
     faces' corners rule it out (the balls are not certified, so one face's word is not enough).
+    With ``segments`` (a closed character) a point whose straight segment to its face's
+    nearest corner meets no triangle takes that corner's answer where it is ``known``
+    (``out``: outside; the winding number only changes across a closed surface).
     """
     from ...metrics import FACE_SAMPLE_BARY
 
@@ -122,7 +130,17 @@ def _inside_samples(x, d, out, fv, winding):
     keep = np.zeros(len(first), bool)
     np.logical_or.at(keep, inv, maybe.ravel())
     hit = np.zeros(len(first), bool)
-    hit[keep] = np.abs(winding(S.reshape(-1, 3)[first[keep]])) > 0.5
+    todo = first[keep]
+    P = S.reshape(-1, 3)[todo]
+    if segments is not None and len(todo):
+        corner = fv[todo // S.shape[1], np.argmax(FACE_SAMPLE_BARY, axis=1)[todo % S.shape[1]]]
+        clear = known[corner] & segments.clear(x[corner], P)
+        rows = np.nonzero(keep)[0]
+        hit[rows[clear]] = ~out[corner[clear]]
+        keep = keep.copy()
+        keep[rows[clear]] = False
+        P = P[~clear]
+    hit[keep] = np.abs(winding(P)) > 0.5
     return S, hit[inv].reshape(maybe.shape)
 
 
