@@ -14,6 +14,7 @@ import sys
 import time
 
 from . import __version__
+from .defaults import TRANSITION_FRAMES
 from .errors import LuivitonError, OptionsError
 
 DRESS_EXAMPLES = """\
@@ -224,8 +225,8 @@ def _add_output_options(q, output_required: bool = True) -> None:
                    help="write glb/gltf as the garment alone, skinned to the character's skeleton")
     q.add_argument("--rest-obj", action="store_true", help="also write the garment in the bind pose (OBJ)")
     q.add_argument("--no-rig", action="store_true", help="do not skin the garment in the GLB")
-    q.add_argument("--frames", type=int, default=30, metavar="N",
-                   help="transition frames from the proxy body to the character, 2-500 (default: 30)")
+    q.add_argument("--frames", type=int, default=TRANSITION_FRAMES, metavar="N",
+                   help=f"transition frames from the proxy body to the character, 2-500 (default: {TRANSITION_FRAMES})")
     q.add_argument("--static-frames", type=int, default=10, metavar="N",
                    help="settling frames on the character after the transition, 0-500 (default: 10)")
     q.add_argument("--quality", default="standard", choices=["draft", "standard", "high"],

@@ -17,6 +17,7 @@ from . import __version__
 from .cache import StageCache, StageLog, default_cache_dir
 from .errors import OptionsError
 from .io import Character, Garment
+from .defaults import TRANSITION_FRAMES
 
 
 def frame_limits(name: str) -> tuple[int, int]:
@@ -51,7 +52,7 @@ class DressOptions:
 
     size: object = None
     material: str | None = None
-    frames: int = 30
+    frames: int = TRANSITION_FRAMES
     static_frames: int = 10
     character_frames: int = 6
     cache_dir: str | None = field(default_factory=default_cache_dir)

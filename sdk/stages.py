@@ -24,6 +24,7 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
+from .defaults import TRANSITION_FRAMES
 from .solve.waistband import (SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, SHOULDER_REACH, WAIST_COMPLIANCE,
                               anchor_vertices, outfit_shoulders, outfit_waistbands)
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
@@ -243,7 +244,7 @@ class ClothStageOptions:
 
     materials: tuple = ("cotton",)
     size: object = None
-    frames: int = 30
+    frames: int = TRANSITION_FRAMES
     static_frames: int = 10
     character_frames: int = 6
     quality: str = "standard"
