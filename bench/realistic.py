@@ -97,15 +97,17 @@ def success(m: dict) -> bool:
                 and m["strain_mean"] <= LIMITS["strain"] and m["slid"] <= LIMITS["slid"] and m["facing_cos"] > 0)
 
 
-def dress(variant: str, meta: dict, start_tree: Path, full: bool, frames: int | None = None) -> dict:
-    """``frames``: transition frames for ours / nearest instead of the product default."""
+def dress(variant: str, meta: dict, start_tree: Path, full: bool, frames: int | None = None,
+          static_frames: int | None = None) -> dict:
+    """``frames`` / ``static_frames``: for ours / nearest instead of the product defaults."""
     name = Path(meta["garment_obj"]).parent.name
     out = OUT / variant / name
     tree = start_tree if variant == "start" else ROOT
     cmd = [sys.executable, "-m", "sdk.cli", "dress", meta["garment_obj"], meta["character_obj"], "-o", str(out),
            "--cache-dir", str(OUT / f"cache-{variant}"), "--json", "--quiet", "--format", "obj",
            "--correspondence", "nearest" if variant == "nearest" else "auto"] + ([] if full else QUICK) \
-        + (["--frames", str(frames)] if frames is not None and variant != "start" else [])
+        + (["--frames", str(frames)] if frames is not None and variant != "start" else []) \
+        + (["--static-frames", str(static_frames)] if static_frames is not None and variant != "start" else [])
     env = dict(os.environ, PYTHONPATH=str(tree))
     t = time.perf_counter()
     r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
@@ -126,7 +128,8 @@ def dress(variant: str, meta: dict, start_tree: Path, full: bool, frames: int | 
     return row
 
 
-def run_pair(pair, meta, variants, start_tree, full, frames: int | None = None) -> dict:
+def run_pair(pair, meta, variants, start_tree, full, frames: int | None = None,
+             static_frames: int | None = None) -> dict:
     from sdk.geometry import InsideTester
     from sdk.io import load_character
 
@@ -136,7 +139,7 @@ def run_pair(pair, meta, variants, start_tree, full, frames: int | None = None) 
                kind=meta["garment_spec"]["kind"], source=meta["garment_spec"]["source"], yaw_deg=meta["yaw_deg"],
                n_vertices=int(len(meta["arrays"]["rest"])))
     for v in variants:
-        r = dress(v, meta, start_tree, full, frames)
+        r = dress(v, meta, start_tree, full, frames, static_frames)
         if r["ok"]:
             r.update(judge(meta, r["obj"], tester, r.get("sdk_metrics")))
         r["success"] = success(r)
@@ -185,6 +188,13 @@ def summarise(rows: list, variants: list) -> dict:
                   "median_fit_clipping_faces": float(np.median(fit)) if fit else None,
                   "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}
     return out
+
+
+def _defaults_text() -> str:
+    from sdk.pipeline import DressOptions
+
+    o = DressOptions()
+    return f"product defaults (standard, {o.frames}+{o.static_frames} frames)"
 
 
 def contact_sheet(rows: list, variant: str, path: Path, thumb: int = 140) -> None:
@@ -254,9 +264,9 @@ def write_results(path: str, new: list, full: bool, notes: dict | None = None):
     order = [p.name for p in PAIRS]
     rows = sorted(old.values(), key=lambda r: order.index(r["pair"]) if r["pair"] in order else 1e9)
     variants = [v for v in ("ours", "nearest", "start") if any(v in r for r in rows)]
-    doc = dict(corpus_pairs=len(PAIRS), quality="product defaults (standard, 30+10 frames)" if full else "draft, 20+8 frames (--quick)", limits=LIMITS,
+    doc = dict(corpus_pairs=len(PAIRS), quality=_defaults_text() if full else "draft, 20+8 frames (--quick)", limits=LIMITS,
                start_commit=START_COMMIT, summary=summarise(rows, variants), pairs=rows)
-    for k in ("ours_rerun_note", "judged_by"):       # provenance notes survive a merge
+    for k in ("ours_rerun_note", "judged_by", "levers_under_test"):   # provenance notes survive a merge
         if k in prev:
             doc[k] = prev[k]
     doc.update(notes or {})
@@ -320,6 +330,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=None,
                     help="transition frames for ours / nearest instead of the product default (a lever under test; "
                          "use its own --out)")
+    ap.add_argument("--static-frames", type=int, default=None,
+                    help="settling frames for ours / nearest instead of the product default (a lever under test)")
     ap.add_argument("--rejudge", action="store_true",
                     help="re-measure every stored drape (its OBJ) with this tree's metrics, no dressing "
                          "(after a change of the judge, so every variant is measured by the same code)")
@@ -349,6 +361,9 @@ def main(argv=None) -> int:
             done = {r["pair"]: {v for v in variants if (r.get(v) or {}).get("ok")} for r in json.load(f)["pairs"]}
     lock = threading.Lock()
     new = []
+    # a lever under test is recorded with the results (the product defaults otherwise)
+    levers = {"levers_under_test": {k: v for k, v in (("frames", a.frames), ("static_frames", a.static_frames))
+                                    if v is not None}}
 
     def one(p):
         # generated when its turn comes (a failure raises: exit non-zero; rows so far are kept)
@@ -356,10 +371,10 @@ def main(argv=None) -> int:
         todo = [v for v in variants if v not in done.get(p.name, set())]
         if not todo:
             return None
-        r = run_pair(p, meta, todo, start_tree, not a.quick, a.frames)
+        r = run_pair(p, meta, todo, start_tree, not a.quick, a.frames, a.static_frames)
         with lock:   # results land as they come: a long run can be read (and committed) midway
             new.append(r)
-            rows, vs = write_results(a.out, new, not a.quick)
+            rows, vs = write_results(a.out, new, not a.quick, notes=levers)
             for v in ("ours", "start"):
                 if v in vs:
                     contact_sheet(rows, v, sheet_path(a.out, v))
@@ -367,7 +382,7 @@ def main(argv=None) -> int:
 
     with ThreadPoolExecutor(max(1, a.jobs)) as ex:
         list(ex.map(one, pairs))
-    rows, all_variants = write_results(a.out, new, not a.quick)
+    rows, all_variants = write_results(a.out, new, not a.quick, notes=levers)
     print_table(rows, all_variants)
     print("\nsummary:", json.dumps(summarise(rows, all_variants), indent=1))
     for v in ("ours", "start"):

@@ -159,8 +159,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     from .geometry import turned_y
     from .progress import as_progress
     from .results import hash_arrays
-    from .stages import (METRICS_VERSION, CharacterColliders, DrapeMetrics, Outfit, dressing_metrics, fit_metrics,
-                         outfit_user_pins, drape_warnings)
+    from .stages import (FIT_TOUCH, METRICS_VERSION, CharacterColliders, DrapeMetrics, Outfit, dressing_metrics,
+                         fit_metrics, outfit_user_pins, drape_warnings)
 
     opts = options.validate()
     if opts.correspondence == "auto":
@@ -211,7 +211,7 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")
     # a pure function of the garment fit: cached under its key (a resize reads it back)
-    fkey = hash_arrays("fit_metrics", METRICS_VERSION, __version__, runner.keys["garment_fit"])
+    fkey = hash_arrays("fit_metrics", METRICS_VERSION, FIT_TOUCH, __version__, runner.keys["garment_fit"])
     metrics.update(cache.derived("fit_metrics", fkey, DrapeMetrics, lambda: DrapeMetrics(fit_metrics(
         outfit, res["garment_fit"], body))).values)
     if yaw:
