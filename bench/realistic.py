@@ -185,6 +185,7 @@ def summarise(rows: list, variants: list) -> dict:
                   "median_clipping_faces": med("clipping_faces"), "median_poke_mm": med("poke_mm"),
                   "median_strain_mean": med("strain_mean"), "median_slid": med("slid"),
                   "fit_measured": len(fit), "pass_fit_no_penetration": int(sum(f <= LIMITS["clipping_faces"] for f in fit)),
+                  "pass_fit_within_2pct": int(sum(f <= 0.02 for f in fit)),
                   "median_fit_clipping_faces": float(np.median(fit)) if fit else None,
                   "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}
     return out

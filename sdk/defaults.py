@@ -2,9 +2,10 @@
 the CLI's help does not load the pipeline)."""
 
 #: transition frames, proxy fitted inside the garment -> proxy+D fitted to the character (the
-#: default of ``DressOptions.frames``). 15 instead of 30 on the whole realistic corpus (44 pairs,
-#: same tree and judge): success 21 -> 21 of 44, every pass count equal or +1, medians clipping
-#: 0.004 -> 0 %, strain 3.77 -> 3.65 %, half the transition's substeps; its per-pair changes are
-#: within the spread of 30 -> 31 frames (a schedule change nothing should notice: success 22,
-#: worse by > 10 % on 6 / 8 / 4 pairs in clipping / poke / strain, against 8 / 6 / 3 here)
-TRANSITION_FRAMES = 15
+#: default of ``DressOptions.frames``). 15 was measured and not kept: on the whole realistic
+#: corpus it was at parity (success 21 -> 21 of 44, per-pair changes within the spread of
+#: 30 -> 31 frames), but on the demo scene, 7 runs whose inputs were moved by 0-6e-12 m, the
+#: cloth caught between arm and torso poked through deeper than 5 mm in 5 of 7 runs (median
+#: 13 mm) against 1 of 7 at 30 frames (median 2.2 mm); 20 frames: 2 of 3. See
+#: docs/cloth-speed-notes.md (session 7).
+TRANSITION_FRAMES = 30

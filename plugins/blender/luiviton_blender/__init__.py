@@ -335,7 +335,7 @@ class LuivitonSettings(bpy.types.PropertyGroup):
     quality: EnumProperty(name="Quality", default="standard",
                           items=[("draft", "Draft", "about half the solver work"), ("standard", "Standard", ""),
                                  ("high", "High", "")])
-    frames: IntProperty(name="Frames", default=15, min=2, max=500, description="transition frames (the SDK's default)")
+    frames: IntProperty(name="Frames", default=30, min=2, max=500, description="transition frames (the SDK's default)")
     static_frames: IntProperty(name="Static frames", default=10, min=0, max=500, description="settling frames")
     correspondence: EnumProperty(name="Correspondence", default="auto",
                                  items=[("auto", "Networks", "the SDK's correspondence networks"),
