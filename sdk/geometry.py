@@ -475,11 +475,11 @@ class SegmentIndex:
         return ok
 
     def _clear(self, a, b, k):
-        """(clear (M,), covered (M,)): covered rows' k nearest grid points reach past the ball."""
+        """(clear (M,), covered (M,)): covered rows' k nearest grid points reach past the ball
+        (or there are fewer than k grid points in it)."""
         reach = (0.5 * np.linalg.norm(b - a, axis=1) + self.radius) * (1 + 1e-9)
         k = min(k, len(self.sample_face))
-        d, idx = self.tree.query(0.5 * (a + b), k=k)
-        d, idx = d.reshape(len(a), k), idx.reshape(len(a), k)
+        d, idx = self._nearest(0.5 * (a + b), reach, k)
         covered = d[:, -1] > reach if k < len(self.sample_face) else np.ones(len(a), bool)
         row, col = np.nonzero((d <= reach[:, None]) & covered[:, None])
         # a face seen through several of its grid points is tested once per row
@@ -488,6 +488,19 @@ class SegmentIndex:
         ok = covered.copy()
         ok[row[_segment_may_meet(a[row], b[row], self.vertices[self.faces[face]])]] = False
         return ok, covered
+
+    def _nearest(self, m, reach, k):
+        """The k nearest grid points of each m (M,3) within its reach (M,) (inf beyond): rows in
+        chunks of similar reach, each searched only that far (a search from far off the mesh,
+        unbounded, costs many times more: a box mesh's panels around the proxy took 7 s)."""
+        d = np.full((len(m), k), np.inf)
+        idx = np.full((len(m), k), len(self.sample_face))
+        order = np.argsort(reach, kind="stable")
+        for lo in range(0, len(m), 4096):
+            rows = order[lo:lo + 4096]
+            dd, ii = self.tree.query(m[rows], k=k, distance_upper_bound=float(reach[rows[-1]]))
+            d[rows], idx[rows] = dd.reshape(len(rows), k), ii.reshape(len(rows), k)
+        return d, idx
 
 
 def inside_by_groups(points: np.ndarray, links: np.ndarray, segments: SegmentIndex, test) -> np.ndarray:
