@@ -15,9 +15,9 @@ import numpy as np
 
 from . import __version__
 from .cache import StageCache, StageLog, default_cache_dir
+from .defaults import TRANSITION_FRAMES
 from .errors import OptionsError
 from .io import Character, Garment
-from .defaults import TRANSITION_FRAMES
 
 
 def frame_limits(name: str) -> tuple[int, int]:
