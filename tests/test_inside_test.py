@@ -119,6 +119,11 @@ def test_segment_index_never_clears_a_segment_through_the_surface():
     assert crossing.sum() > 200 and not ok[crossing].any()
     same = ((ra < 0.98 * r) & (rb < 0.98 * r)) | ((ra > 0.2) & (rb > 0.2)) & (np.linalg.norm(a - b, axis=1) < 0.03)
     assert ok[same].mean() > 0.5
+    # far off the mesh (fewer grid points in reach than searched for): short segments are
+    # clear, a long one through the sphere is not
+    far = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert idx.clear(far, far + 0.01).all()
+    assert not idx.clear(np.array([[-1.0, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])).any()
     # a segment along a face, or touching an edge, is not certified
     c = v[f[0]]
     assert not idx.clear(c[:1], c[1:2]).any()
