@@ -319,6 +319,8 @@ def _fmt_metric(key: str, v) -> tuple[str, str]:
         return f"{key[:-16]}: mean |strain|", f"{100 * v:.2f} %"
     if key.endswith(".p95_abs_strain"):
         return f"{key[:-15]}: p95 |strain|", f"{100 * v:.2f} %"
+    if key.endswith(".slid") or key == "slid":      # body heights, + = lower than worn
+        return (f"{key[:-5]}: slid" if key != "slid" else "slid (worst garment)"), f"{v:+.3f} body heights"
     if key == "character_fit_chamfer":
         return "character fit Chamfer / height^2", f"{v:.2e}"
     if key == "clipping_faces":

@@ -145,7 +145,7 @@ def test_summary_is_aligned_text_with_units():
          "cache": {"garment_corr": "hit", "cloth": "miss"},
          "metrics": {"interpenetration_ratio": 0.001, "shirt.mean_abs_strain": 0.028,
                      "shirt.p95_abs_strain": 0.09, "character_fit_chamfer": 4.6e-5, "proxy_outside_garment": 3,
-                     "clipping_faces": 0.0012, "fit_clipping_faces": 0.005},
+                     "clipping_faces": 0.0012, "fit_clipping_faces": 0.005, "shirt.slid": 0.0019, "slid": 0.0019},
          "fallbacks": [], "warnings": ["box-mesh garment"]}
     text = format_summary(m)
     assert "{" not in text and "'" not in text
@@ -155,6 +155,7 @@ def test_summary_is_aligned_text_with_units():
     line = next(ln for ln in text.splitlines() if "proxy vertices outside the garment" in ln)
     assert line.split()[-1] == "3" and "%" not in line      # a count, not a percentage
     assert "fitted proxy through the garment)  0.50 %" in text and "through the character)" in text
+    assert "shirt: slid" in text and "+0.002 body heights" in text
     stage_lines = [ln for ln in text.splitlines() if ln.endswith(" s") or "s  (" in ln]
     assert len({ln.index(" s") for ln in stage_lines}) == 1   # the seconds column is aligned
 
