@@ -17,6 +17,7 @@ import numpy as np
 
 from .correspond.baseline import character_nearest_proxy, garment_nearest_proxy
 from .correspond.types import BodyCorrespondence, GarmentCorrespondence
+from .defaults import TRANSITION_FRAMES
 from .errors import OptionsError
 from .solve.cloth import ClothOptions, ClothResult, Pins, simulate
 from .solve.cloth.rest import RestRepair, repair_box_mesh_rest
@@ -24,7 +25,6 @@ from .solve.humanoid import check_fit, check_pairs, check_upright, fit_chamfer
 from .solve.register import (CharacterFitOptions, GarmentFitOptions, ProxyDFit, ProxyFit, fit_inside_garment,
                              fit_to_character)
 from .solve.sewing import RAISE_ARMS_MAX_ARM_SHARE, SEW_FRAMES, arm_coverage, sewing_pose
-from .defaults import TRANSITION_FRAMES
 from .solve.waistband import (SHOULDER_BIND, SHOULDER_COMPLIANCE, SHOULDER_LIFT_ONLY, SHOULDER_REACH, WAIST_COMPLIANCE,
                               anchor_vertices, outfit_shoulders, outfit_waistbands)
 from .models import model_path  # shipped files, or the user's re-exports in $LUIVITON_MODELS
