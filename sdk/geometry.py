@@ -540,6 +540,27 @@ def _segment_may_meet(a, b, tri) -> np.ndarray:
     return ~(apart | beside)
 
 
+def face_sample_chain(vertices: np.ndarray, faces: np.ndarray):
+    """The 7 sample points of every triangle (corners, edge points at 1/3 and 2/3, centroid)
+    with each shared point listed once, and the links that chain them for
+    :meth:`InsideTester.along`: each edge through its two points, each centroid to its nearest
+    corner. Returns (points (N + 2E + F, 3): vertices, then the 1/3 and the 2/3 points of the
+    unique edges, then centroids; links (L,2); inv (F,3): each face's three unique edges)."""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    fe = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    E, inv = np.unique(fe, axis=0, return_inverse=True)
+    a, b = V[E[:, 0]], V[E[:, 1]]
+    C = V[F].mean(axis=1)
+    P = np.concatenate([V, (2 * a + b) / 3, (a + 2 * b) / 3, C])
+    near = F[np.arange(len(F)), np.argmin(np.linalg.norm(V[F] - C[:, None], axis=2), axis=1)]
+    n, m = len(V), len(E)
+    p1, p2 = n + np.arange(m), n + m + np.arange(m)
+    links = np.concatenate([np.column_stack([E[:, 0], p1]), np.column_stack([p1, p2]),
+                            np.column_stack([p2, E[:, 1]]), np.column_stack([near, n + 2 * m + np.arange(len(F))])])
+    return P, links, inv.reshape(-1, 3)
+
+
 @dataclass
 class InsideTester:
     """The SDK's inside test: generalized winding number, OR the voxel test for meshes that are

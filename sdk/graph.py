@@ -219,7 +219,7 @@ GARMENT_CORR = Stage(
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _garment_corr_options()),
     reads=_garment_mesh, files=lambda o: (st.garment_model(),) if o.method == "auto" else ())
 GARMENT_FIT = Stage(
-    "garment_fit", 2, "garment", ("garment_corr",), st.ProxyFit,
+    "garment_fit", 3, "garment", ("garment_corr",), st.ProxyFit,
     run=lambda inp, deps, o: st.fit_garment(inp.outfit.vertices, inp.outfit.faces, deps["garment_corr"], inp.body, o),
     options=lambda inp: st.GarmentFitStageOptions(), reads=_garment_mesh, constants=_box_constants)
 BODY_CORR = Stage(

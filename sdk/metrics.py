@@ -10,7 +10,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from .geometry import InsideTester, SurfaceIndex
+from .geometry import InsideTester, SurfaceIndex, face_sample_chain
 
 
 def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -154,23 +154,14 @@ def clipped_faces(vertices: np.ndarray, faces: np.ndarray, inside: InsideTester,
     if len(F) == 0:
         none = np.zeros(0, dtype=bool)
         return (none, inside(V)) if with_vertices else none
-    fe = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    E, inv = np.unique(fe, axis=0, return_inverse=True)
-    a, b = V[E[:, 0]], V[E[:, 1]]
-    C = V[F].mean(axis=1)
-    P = np.concatenate([V, (2 * a + b) / 3, (a + 2 * b) / 3, C])
-    near = F[np.arange(len(F)), np.argmin(np.linalg.norm(V[F] - C[:, None], axis=2), axis=1)]
-    n, m = len(V), len(E)
-    # each edge a chain of three short links through its two points; a centroid to its corner
-    p1, p2 = n + np.arange(m), n + m + np.arange(m)
-    links = np.concatenate([np.column_stack([E[:, 0], p1]), np.column_stack([p1, p2]),
-                            np.column_stack([p2, E[:, 1]]), np.column_stack([near, n + 2 * m + np.arange(len(F))])])
+    P, links, inv = face_sample_chain(V, F)
+    n, m = len(V), (len(P) - len(V) - len(F)) // 2
     all_in = inside.along(P, links)
     vin, hit = all_in[:n], all_in[n:]
     if depth is not None and hit.any():
         hit[hit] = depth.query(P[n:][hit])[0] > tol
     edge_hit = hit[:m] | hit[m:2 * m]
-    clipped = edge_hit[inv.reshape(-1, 3)].any(axis=1) | hit[2 * m:]
+    clipped = edge_hit[inv].any(axis=1) | hit[2 * m:]
     return (clipped, vin) if with_vertices else clipped
 
 

@@ -21,10 +21,13 @@ POSE_LIMIT_TOLERANCE = 0.05
 
 
 def population_norm(n_betas: int) -> float:
-    """Largest plausible ||beta|| (Mahalanobis distance to the population mean) for B betas."""
-    from scipy.stats import chi2
+    """Largest plausible ||beta|| (Mahalanobis distance to the population mean) for B betas:
+    the chi distribution's quantile, sqrt(chi2.ppf(q, B)) = sqrt(2 P^-1(B/2, q)) through the
+    inverse regularised gamma function (scipy.stats, which would say the same, costs 0.6 s to
+    import)."""
+    from scipy.special import gammaincinv
 
-    return float(np.sqrt(chi2.ppf(POPULATION_QUANTILE, n_betas)))
+    return float(np.sqrt(2.0 * gammaincinv(0.5 * n_betas, POPULATION_QUANTILE)))
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ...errors import OptionsError
-from ...geometry import SurfaceIndex
+from ...geometry import InsideTester, SurfaceIndex, face_sample_chain
 from ...mesh import vertex_normals
 from ...results import hash_arrays
 from ..cloth.rest import SLIVER_FACTOR as _SLIVER_FACTOR
@@ -38,7 +38,8 @@ from .geom import boundary_vertices, surface_pairs, uniform_laplacian, unit_face
 from .limits import joint_limits
 from .optim import Objective, Priors, run_lbfgs, whitening
 from .results import ProxyFit
-from .terms import CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenaltyTerm, bary_matrix
+from .terms import (CorrespondenceTerm, LaplacianPreservationTerm, OutsidePenaltyTerm, PointsBehindTerm,
+                    bary_matrix)
 
 
 @dataclass
@@ -61,6 +62,7 @@ class GarmentFitOptions:
     w_lap: float = 1e-3
     w_pene: float = 300.0
     w_stay: float = 1.0                    # pushing inside: mean |v - v_c2s|^2 to the stage-1 fit
+    w_cloth_inside: float = 300.0          # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
     corres_sigma: float | None = 0.05
     margin: float = 0.003                  # keep the proxy this far behind the garment (m)
     cover_radius: float = 0.03             # proxy vertices this close (canonical) to a match are covered
@@ -101,7 +103,8 @@ class GarmentFitOptions:
 
     def validate(self) -> "GarmentFitOptions":
         for k in ("w_c2s", "w_shape", "w_shape_box", "w_shape_ball", "w_pose_limits", "w_pose_l2",
-                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_slices", "margin", "retry_prior_factor"):
+                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_cloth_inside", "w_slices", "margin",
+                  "retry_prior_factor"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise OptionsError(f"GarmentFitOptions.{k}: must be a finite number >= 0, got {v!r}")
@@ -259,6 +262,7 @@ class _GarmentGeometry:
     sliver: np.ndarray | None
     index: SurfaceIndex
     boundary_tree: cKDTree | None
+    samples: tuple | None = None       # (points, links) of the garment's faces (face_sample_chain)
 
 
 @dataclass
@@ -334,14 +338,31 @@ class InsideFit:
         return _GarmentGeometry(outward=outward, n_flipped=n_flipped,
                                 sliver=sliver_faces(self.gv, self.gf, self.opt.sliver_edge),
                                 index=SurfaceIndex.build(self.gv, self.gf),
-                                boundary_tree=cKDTree(self.gv[bnd]) if bnd.any() else None)
+                                boundary_tree=cKDTree(self.gv[bnd]) if bnd.any() else None,
+                                samples=face_sample_chain(self.gv, self.gf)[:2] if self.opt.w_cloth_inside > 0 else None)
 
-    def outside(self, params, geo: _GarmentGeometry):
-        verts = self.body.forward(params["pose"], params["betas"], params["transl"]).vertices
+    def outside(self, params, geo: _GarmentGeometry, verts=None):
+        if verts is None:
+            verts = self.body.forward(params["pose"], params["betas"], params["transl"]).vertices
         o = self.opt
         return proxy_outside_garment(verts, self.body.faces, self.covered, self.gv, self.gf, geo.outward,
                                      o.pair_radius, o.boundary_clearance, o.min_facing, geo.index,
                                      geo.boundary_tree, geo.sliver)
+
+    def cloth_inside(self, verts, geo: _GarmentGeometry) -> PointsBehindTerm | None:
+        """The garment's sample points (corners, edge thirds, centroids) inside the posed proxy
+        ``verts``, each paired with its closest proxy point; None when there are none."""
+        if geo.samples is None:
+            return None
+        P, links = geo.samples
+        F = self.body.faces
+        inside = InsideTester.build(verts, F).along(P, links)
+        if not inside.any():
+            return None
+        p = P[inside]
+        _, _, f, bary = SurfaceIndex.build(verts, F).query(p)
+        return PointsBehindTerm(S=bary_matrix(F, f, bary, self.body.V), anchor=p,
+                                normal=unit_face_normals(verts, F)[f], margin=self.opt.margin)
 
     # -- the stages
     def fit_correspondences(self, obj, params, reports, factor: float = 1.0) -> dict:
@@ -365,8 +386,11 @@ class InsideFit:
                                                             weight=np.ones(self.body.V)))
         best, stop = None, False
         for r in range(opt.outer + 1):
-            sd, valid, fid = self.outside(params, geo)
-            n_out = int(np.sum(sd[valid] > 0))
+            verts = self.body.forward(params["pose"], params["betas"], params["transl"]).vertices
+            sd, valid, fid = self.outside(params, geo, verts)
+            swallowed = self.cloth_inside(verts, geo)
+            # both ways through the cloth count: proxy vertices in front of it, cloth points inside
+            n_out = int(np.sum(sd[valid] > 0)) + (0 if swallowed is None else len(swallowed.anchor))
             if best is None or n_out <= best[0]:
                 best = (n_out, r, params, sd, valid)
             if r == opt.outer or stop:
@@ -374,6 +398,8 @@ class InsideFit:
             pene = OutsidePenaltyTerm(idx=self.covered[valid], anchor=self.gv[self.gf[fid[valid], 0]],
                                       normal=geo.outward[fid[valid]], margin=opt.margin)
             obj.terms = dict(terms, pene=(opt.w_pene, pene))
+            if swallowed is not None:
+                obj.terms["cloth_inside"] = (opt.w_cloth_inside, swallowed)
             f_before = obj(params, want_grad=False)[0]
             A = whitening(self.body, params, active, 1.0,
                           prior_curvature(self.prior_diag(factor), params, obj.priors),
