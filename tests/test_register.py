@@ -16,7 +16,7 @@ from sdk.solve.register.optim import NLOPT_RESULTS, Objective, Priors, run_lbfgs
 from tools.synth.cases import (corrupt_correspondences, make_box_garment,
                                make_character, make_garment, vertex_surface_points)
 from sdk.solve.register.terms import (CorrespondenceTerm, LaplacianPreservationTerm,
-                                      OutsidePenaltyTerm, PairedPlaneTerm, bary_matrix,
+                                      OutsidePenaltyTerm, PairedPlaneTerm, PointsBehindTerm, bary_matrix,
                                       displacement_laplacian, selection_matrix)
 
 STOP_REASONS = set(NLOPT_RESULTS.values()) | {"ROUNDOFF_LIMITED", "FORCED_STOP_NONFINITE"}
@@ -68,6 +68,9 @@ def test_every_loss_term_gradient(body):
         # half the pairs violate the margin, so the hinge is active
         "outside": OutsidePenaltyTerm(idx=vid, anchor=verts[vid] - 0.01 * nrm * rng.choice(
             [-1, 1], M)[:, None], normal=nrm, margin=0.003),
+        # cloth points half of which the proxy surface points have swallowed
+        "behind": PointsBehindTerm(S=S, anchor=S @ verts + 0.01 * nrm * rng.choice([-1, 1], M)[:, None],
+                                   normal=nrm, margin=0.003),
         "lap_preserve": LaplacianPreservationTerm(L=L, rest_norm=np.linalg.norm(
             L @ body.v_template, axis=1) * 1.1),
     }

@@ -86,6 +86,39 @@ def test_fit_is_stable_under_correspondence_noise(body, shirt, kind):
     assert move.max() < 0.01, move.max()
 
 
+def test_fit_keeps_a_tight_cuff_outside(body):
+    """The sleeve ends of a synthetic shirt pulled 2.5 cm in around the arms: the proxy-vertex
+    penetration term skips cloth next to open edges, so the arms run through the cuffs (3.1 % of
+    the garment's faces more than 2 mm inside the proxy); the cloth-point term pushes them back
+    (0.19 %)."""
+    from sdk import metrics as M
+    from sdk.geometry import InsideTester
+    from sdk.mesh import vertex_normals
+    from sdk.solve.register.geom import boundary_vertices
+    from scipy.spatial import cKDTree
+
+    g = make_garment(body, 21, "shirt")
+    V, F = g.vertices, g.faces
+    ring = np.nonzero(boundary_vertices(F, len(V)))[0]
+    cuffs = ring[np.abs(V[ring, 0]) > np.percentile(np.abs(V[:, 0]), 90)]
+    w = np.clip(1 - cKDTree(V[cuffs]).query(V)[0] / 0.04, 0, 1)
+    V = V - 0.025 * w[:, None] * vertex_normals(V, F)
+
+    def clipped(**o):
+        P = fit_inside_garment(body, V, F, g.face_id, g.bary, options=GarmentFitOptions(outer=3, **o)).vertices(body)
+        return M.clipped_faces(V, F, InsideTester.build(P, body.faces), SurfaceIndex.build(P, body.faces), 0.002).mean()
+
+    assert clipped(w_cloth_inside=0.0) > 0.02
+    assert clipped() < 0.005
+
+
+def test_population_norm_is_the_chi_quantile():
+    from scipy.stats import chi2
+
+    for b in (10, 20, 32):
+        assert population_norm(b) == pytest.approx(np.sqrt(chi2.ppf(0.995, b)), rel=1e-12)
+
+
 def test_fit_options_are_validated():
     with pytest.raises(OptionsError, match="disp_solver"):
         CharacterFitOptions.from_dict({"disp_solver": "linaer"})          # bench-only / misspelt
@@ -96,6 +129,8 @@ def test_fit_options_are_validated():
     assert CharacterFitOptions.from_dict({"w_disp": 0.1}).w_disp == 0.1
     with pytest.raises(OptionsError, match="w_pene"):
         GarmentFitOptions(w_pene=float("nan")).validate()
+    with pytest.raises(OptionsError, match="w_cloth_inside"):
+        GarmentFitOptions(w_cloth_inside=-1.0).validate()
     with pytest.raises(OptionsError, match="neutral_coverage"):
         GarmentFitOptions(neutral_coverage=2.0).validate()
     GarmentFitOptions.box_mesh().validate()

@@ -62,7 +62,9 @@ class GarmentFitOptions:
     w_lap: float = 1e-3
     w_pene: float = 300.0
     w_stay: float = 1.0                    # pushing inside: mean |v - v_c2s|^2 to the stage-1 fit
-    w_cloth_inside: float = 300.0          # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
+    w_cloth_inside: float = 30.0           # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
+    cloth_touch: float = 0.002             # ... deeper than this (m): cloth resting on the proxy touches it
+    cloth_margin: float = 0.0              # ... pushed back this far behind them (m)
     corres_sigma: float | None = 0.05
     margin: float = 0.003                  # keep the proxy this far behind the garment (m)
     cover_radius: float = 0.03             # proxy vertices this close (canonical) to a match are covered
@@ -97,14 +99,15 @@ class GarmentFitOptions:
         test pairs seam slivers only with points that project inside them (see
         proxy_outside_garment). Measured in bench/register_boxmesh.py."""
         base = dict(c2s_axis_weight=(0.02, 1.0, 0.02), w_slices=1.0, w_shape=1e-4,
-                    shape_radius=1.5, w_pose_l2=1e-3, sliver_edge=_SLIVER_FACTOR, preset="box_mesh")
+                    shape_radius=1.5, w_pose_l2=1e-3, sliver_edge=_SLIVER_FACTOR, w_cloth_inside=0.0,
+                    preset="box_mesh")
         base.update(overrides)
         return cls(**base)
 
     def validate(self) -> "GarmentFitOptions":
         for k in ("w_c2s", "w_shape", "w_shape_box", "w_shape_ball", "w_pose_limits", "w_pose_l2",
-                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_cloth_inside", "w_slices", "margin",
-                  "retry_prior_factor"):
+                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_cloth_inside", "cloth_touch", "cloth_margin",
+                  "w_slices", "margin", "retry_prior_factor"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise OptionsError(f"GarmentFitOptions.{k}: must be a finite number >= 0, got {v!r}")
@@ -359,10 +362,12 @@ class InsideFit:
         inside = InsideTester.build(verts, F).along(P, links)
         if not inside.any():
             return None
-        p = P[inside]
-        _, _, f, bary = SurfaceIndex.build(verts, F).query(p)
-        return PointsBehindTerm(S=bary_matrix(F, f, bary, self.body.V), anchor=p,
-                                normal=unit_face_normals(verts, F)[f], margin=self.opt.margin)
+        d, _, f, bary = SurfaceIndex.build(verts, F).query(P[inside])
+        deep = d > self.opt.cloth_touch
+        if not deep.any():
+            return None
+        return PointsBehindTerm(S=bary_matrix(F, f[deep], bary[deep], self.body.V), anchor=P[inside][deep],
+                                normal=unit_face_normals(verts, F)[f[deep]], margin=self.opt.cloth_margin)
 
     # -- the stages
     def fit_correspondences(self, obj, params, reports, factor: float = 1.0) -> dict:
