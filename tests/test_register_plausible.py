@@ -90,7 +90,7 @@ def test_fit_keeps_a_tight_cuff_outside(body):
     """The sleeve ends of a synthetic shirt pulled 2.5 cm in around the arms: the proxy-vertex
     penetration term skips cloth next to open edges, so the arms run through the cuffs (3.1 % of
     the garment's faces more than 2 mm inside the proxy); the cloth-point term pushes them back
-    (0.41 %)."""
+    (0.33 %)."""
     from sdk import metrics as M
     from sdk.geometry import InsideTester
     from sdk.mesh import vertex_normals

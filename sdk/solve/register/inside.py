@@ -1,8 +1,10 @@
 """The proxy (theta_c, beta_c) fitted inside a rest-posed garment.
 
-L = l_c2s L_c2s + priors + l_lap L_lap + l_pene L_pene, where L_pene penalises proxy vertices in
-front of the garment (signed distance to the plane of the nearest garment face, outward normal)
-— robust to open, non-watertight garments. Box-mesh garments (flat GarmentCode panels) use
+L = l_c2s L_c2s + priors + l_lap L_lap + l_pene L_pene + l_cloth L_cloth, where L_pene penalises
+proxy vertices in front of the garment (signed distance to the plane of the nearest garment face,
+outward normal) — robust to open, non-watertight garments — and L_cloth the garment's own sample
+points that the proxy swallows (by winding number against the posed proxy: the cuffs, hems and
+necklines L_pene's pairing skips, and garments smaller than the proxy). Box-mesh garments (flat GarmentCode panels) use
 GarmentFitOptions.box_mesh(): cross-section centroid pairs L_slices instead of full-weight
 per-vertex pulls, which would inflate the shape.
 
@@ -62,9 +64,8 @@ class GarmentFitOptions:
     w_lap: float = 1e-3
     w_pene: float = 300.0
     w_stay: float = 1.0                    # pushing inside: mean |v - v_c2s|^2 to the stage-1 fit
-    w_cloth_inside: float = 30.0           # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
-    cloth_touch: float = 0.002             # ... deeper than this (m): cloth resting on the proxy touches it
-    cloth_margin: float = 0.0              # ... pushed back this far behind them (m)
+    w_cloth_inside: float = 100.0          # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
+    cloth_touch: float = 0.002             # ... beyond this depth (m): cloth resting on the proxy touches it
     corres_sigma: float | None = 0.05
     margin: float = 0.003                  # keep the proxy this far behind the garment (m)
     cover_radius: float = 0.03             # proxy vertices this close (canonical) to a match are covered
@@ -106,8 +107,8 @@ class GarmentFitOptions:
 
     def validate(self) -> "GarmentFitOptions":
         for k in ("w_c2s", "w_shape", "w_shape_box", "w_shape_ball", "w_pose_limits", "w_pose_l2",
-                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_cloth_inside", "cloth_touch", "cloth_margin",
-                  "w_slices", "margin", "retry_prior_factor"):
+                  "w_neutral", "w_upright", "w_lap", "w_pene", "w_cloth_inside", "cloth_touch", "w_slices",
+                  "margin", "retry_prior_factor"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise OptionsError(f"GarmentFitOptions.{k}: must be a finite number >= 0, got {v!r}")
@@ -338,11 +339,11 @@ class InsideFit:
         verts = self.body.forward(params["pose"], params["betas"], params["transl"]).vertices
         outward, n_flipped = _orient_normals(self.gv, self.gf, self.S @ verts)
         bnd = boundary_vertices(self.gf, len(self.gv))
+        samples = face_sample_chain(self.gv, self.gf)[:2] if self.opt.w_cloth_inside > 0 else None
         return _GarmentGeometry(outward=outward, n_flipped=n_flipped,
                                 sliver=sliver_faces(self.gv, self.gf, self.opt.sliver_edge),
                                 index=SurfaceIndex.build(self.gv, self.gf),
-                                boundary_tree=cKDTree(self.gv[bnd]) if bnd.any() else None,
-                                samples=face_sample_chain(self.gv, self.gf)[:2] if self.opt.w_cloth_inside > 0 else None)
+                                boundary_tree=cKDTree(self.gv[bnd]) if bnd.any() else None, samples=samples)
 
     def outside(self, params, geo: _GarmentGeometry, verts=None):
         if verts is None:
@@ -362,12 +363,14 @@ class InsideFit:
         inside = InsideTester.build(verts, F).along(P, links)
         if not inside.any():
             return None
-        d, _, f, bary = SurfaceIndex.build(verts, F).query(P[inside])
-        deep = d > self.opt.cloth_touch
-        if not deep.any():
-            return None
-        return PointsBehindTerm(S=bary_matrix(F, f[deep], bary[deep], self.body.V), anchor=P[inside][deep],
-                                normal=unit_face_normals(verts, F)[f[deep]], margin=self.opt.cloth_margin)
+        depth, _, f, bary = SurfaceIndex.build(verts, F).query(P[inside])
+        # every inside point is paired, and one up to half cloth_touch deep costs nothing: the
+        # term is continuous in the points' depths (a depth threshold on the pairing made the fit
+        # jump with them), and what it leaves is clear of the touch tolerance
+        term = PointsBehindTerm(S=bary_matrix(F, f, bary, self.body.V), anchor=P[inside],
+                                normal=unit_face_normals(verts, F)[f], margin=-0.5 * self.opt.cloth_touch)
+        term.n_deep = int(np.sum(depth > self.opt.cloth_touch))
+        return term
 
     # -- the stages
     def fit_correspondences(self, obj, params, reports, factor: float = 1.0) -> dict:
@@ -395,7 +398,7 @@ class InsideFit:
             sd, valid, fid = self.outside(params, geo, verts)
             swallowed = self.cloth_inside(verts, geo)
             # both ways through the cloth count: proxy vertices in front of it, cloth points inside
-            n_out = int(np.sum(sd[valid] > 0)) + (0 if swallowed is None else len(swallowed.anchor))
+            n_out = int(np.sum(sd[valid] > 0)) + (0 if swallowed is None else swallowed.n_deep)
             if best is None or n_out <= best[0]:
                 best = (n_out, r, params, sd, valid)
             if r == opt.outer or stop:

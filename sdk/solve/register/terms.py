@@ -133,13 +133,15 @@ class OutsidePenaltyTerm:
 class PointsBehindTerm:
     """Moves proxy surface points P = S @ verts back behind fixed cloth points that the proxy
     has swallowed: mean(relu((P - a)·n + margin)^2), a the cloth point, n the proxy's outward
-    unit normal at pairing. The garment-side twin of :class:`OutsidePenaltyTerm`: it sees cloth
-    the proxy passes through where no proxy vertex is in front of a garment face (a cuff or a
-    hem ring the arm or leg runs through, next to the open edges that term skips)."""
+    unit normal at pairing (a negative margin lets a point sit that deep before it costs). The
+    garment-side twin of :class:`OutsidePenaltyTerm`: it sees cloth the proxy passes through
+    where no proxy vertex is in front of a garment face (a cuff or a hem ring the arm or leg runs
+    through, next to the open edges that term skips)."""
     S: sp.csr_matrix             # (M,V) barycentrics of the closest proxy points
     anchor: np.ndarray           # (M,3) cloth points
     normal: np.ndarray           # (M,3) outward unit normals of the proxy there
     margin: float = 0.002
+    n_deep: int = 0              # of them, how many are deeper than the fit's touch tolerance
 
     def __call__(self, verts):
         viol = np.maximum(np.einsum("ij,ij->i", self.S @ verts - self.anchor, self.normal) + self.margin, 0.0)
