@@ -108,8 +108,8 @@ def test_fit_keeps_a_tight_cuff_outside(body):
         P = fit_inside_garment(body, V, F, g.face_id, g.bary, options=GarmentFitOptions(outer=3, **o)).vertices(body)
         return M.clipped_faces(V, F, InsideTester.build(P, body.faces), SurfaceIndex.build(P, body.faces), 0.002).mean()
 
-    assert clipped(w_cloth_inside=0.0) > 0.02
-    assert clipped() < 0.01
+    assert clipped() > 0.02                       # the default: the term is off
+    assert clipped(w_cloth_inside=100.0) < 0.01
 
 
 def test_population_norm_is_the_chi_quantile():

@@ -64,7 +64,8 @@ class GarmentFitOptions:
     w_lap: float = 1e-3
     w_pene: float = 300.0
     w_stay: float = 1.0                    # pushing inside: mean |v - v_c2s|^2 to the stage-1 fit
-    w_cloth_inside: float = 100.0          # pushing inside: cloth points the proxy swallows (PointsBehindTerm)
+    w_cloth_inside: float = 0.0            # pushing inside: cloth points the proxy swallows (PointsBehindTerm;
+                                           # off: see docs/design-notes.md, 100 is the measured setting)
     cloth_touch: float = 0.002             # ... beyond this depth (m): cloth resting on the proxy touches it
     corres_sigma: float | None = 0.05
     margin: float = 0.003                  # keep the proxy this far behind the garment (m)
