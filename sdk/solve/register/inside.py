@@ -4,7 +4,8 @@ L = l_c2s L_c2s + priors + l_lap L_lap + l_pene L_pene + l_cloth L_cloth, where 
 proxy vertices in front of the garment (signed distance to the plane of the nearest garment face,
 outward normal) — robust to open, non-watertight garments — and L_cloth the garment's own sample
 points that the proxy swallows (by winding number against the posed proxy: the cuffs, hems and
-necklines L_pene's pairing skips, and garments smaller than the proxy). Box-mesh garments (flat GarmentCode panels) use
+necklines L_pene's pairing skips, and garments smaller than the proxy; off by default, see
+GarmentFitOptions.w_cloth_inside). Box-mesh garments (flat GarmentCode panels) use
 GarmentFitOptions.box_mesh(): cross-section centroid pairs L_slices instead of full-weight
 per-vertex pulls, which would inflate the shape.
 
@@ -368,10 +369,9 @@ class InsideFit:
         # every inside point is paired, and one up to half cloth_touch deep costs nothing: the
         # term is continuous in the points' depths (a depth threshold on the pairing made the fit
         # jump with them), and what it leaves is clear of the touch tolerance
-        term = PointsBehindTerm(S=bary_matrix(F, f, bary, self.body.V), anchor=P[inside],
-                                normal=unit_face_normals(verts, F)[f], margin=-0.5 * self.opt.cloth_touch)
-        term.n_deep = int(np.sum(depth > self.opt.cloth_touch))
-        return term
+        return PointsBehindTerm(S=bary_matrix(F, f, bary, self.body.V), anchor=P[inside],
+                                normal=unit_face_normals(verts, F)[f], margin=-0.5 * self.opt.cloth_touch,
+                                n_deep=int(np.sum(depth > self.opt.cloth_touch)))
 
     # -- the stages
     def fit_correspondences(self, obj, params, reports, factor: float = 1.0) -> dict:
