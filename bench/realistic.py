@@ -312,6 +312,9 @@ def rejudge(path: str, pairs: list, body) -> int:
               flush=True)
     sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
     rows, variants = write_results(path, new, True, notes={"judged_by": sha.strip() or "unknown"})
+    for v in ("ours", "start"):   # the sheets' verdicts follow the judge
+        if v in variants:
+            contact_sheet(rows, v, sheet_path(path, v))
     print_table(rows, variants)
     print("\nsummary:", json.dumps(summarise(rows, variants), indent=1))
     return 0

@@ -214,6 +214,7 @@ class WindingIndex:
     radius: np.ndarray
     dipole: np.ndarray
     beta: float = 2.0
+    corners: tuple | None = field(default=None, repr=False, compare=False)   # for ray_hits, on first use
     CHUNK = 16384
 
     @classmethod
@@ -301,6 +302,76 @@ class WindingIndex:
             pm = np.repeat(pm[inner], 2)
             nd = self.child[nd[inner]].ravel()
         return out
+
+    def ray_hits(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(R,) bool: whether each ray origin + t·direction, t > 0, meets a triangle (any hit).
+
+        A (ray, node) pair goes on only while the ray passes within the node's radius of its
+        centre, ahead of the origin; leaves test their faces exactly (Moller-Trumbore); a ray
+        that has hit opens no more nodes."""
+        O = np.asarray(origins, np.float64)
+        D = np.asarray(directions, np.float64)
+        hit = np.zeros(len(O), bool)
+        if self.corners is None:
+            tri = self.vertices[self.faces[self.order]]
+            self.corners = (tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        A, E1, E2 = self.corners
+        rm, nd = np.arange(len(O)), np.zeros(len(O), np.int64)
+        while len(rm):
+            c = self.centre[nd] - O[rm]
+            tc = np.einsum("ij,ij->i", c, D[rm])
+            r = self.radius[nd]
+            meet = (np.einsum("ij,ij->i", c, c) - tc * tc <= r * r) & (tc >= -r)
+            rm, nd = rm[meet], nd[meet]
+            leaf = self.child[nd, 0] < 0
+            if leaf.any():
+                ln = nd[leaf]
+                cnt = self.stop[ln] - self.start[ln]
+                rr = np.repeat(rm[leaf], cnt)
+                ff = np.repeat(self.start[ln] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+                hit[rr[_ray_meets_triangles(O[rr], D[rr], A[ff], E1[ff], E2[ff])]] = True
+            inner = ~leaf & ~hit[rm]
+            rm = np.repeat(rm[inner], 2)
+            nd = self.child[nd[inner]].ravel()
+        return hit
+
+
+def _ray_meets_triangles(O, D, A, E1, E2) -> np.ndarray:
+    """(K,) bool: ray k (origin O[k], direction D[k], t > 1e-9) meets triangle A + u E1 + v E2."""
+    h = np.cross(D, E2)
+    a = np.einsum("ij,ij->i", E1, h)
+    ok = np.abs(a) > 1e-15
+    f = 1.0 / np.where(ok, a, 1.0)
+    s = O - A
+    u = f * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, E1)
+    v = f * np.einsum("ij,ij->i", D, q)
+    t = f * np.einsum("ij,ij->i", E2, q)
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
+
+
+#: the 26 grid directions (axes, face and body diagonals) as unit vectors, axes first
+RAY_DIRECTIONS = np.array(sorted((d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)),
+                                 key=lambda d: sum(map(abs, d))), np.float64)
+RAY_DIRECTIONS /= np.linalg.norm(RAY_DIRECTIONS, axis=1, keepdims=True)
+
+
+def enclosed(winding: WindingIndex, points: np.ndarray, max_escapes: int = 1) -> np.ndarray:
+    """(M,) bool: points walled in by the surface, every one of the 26 grid rays from them
+    meeting a triangle but at most ``max_escapes`` (the exact, point-level form of
+    :func:`walled_in`: the inside of an open or hollow shell, which no viewer sees; a crevice
+    between parts is seen along several of them). The axes go first, then the diagonals; a
+    point that has shown two ways out is not cast again."""
+    P = np.asarray(points, np.float64)
+    escapes = np.zeros(len(P), np.int64)
+    live = np.arange(len(P))
+    for group in (RAY_DIRECTIONS[:6], RAY_DIRECTIONS[6:18], RAY_DIRECTIONS[18:]):
+        if not len(live):
+            break
+        hits = winding.ray_hits(np.repeat(P[live], len(group), axis=0), np.tile(group, (len(live), 1)))
+        escapes[live] += (~hits).reshape(len(live), len(group)).sum(1)
+        live = live[escapes[live] <= max_escapes]
+    return escapes <= max_escapes
 
 
 def walled_in(band: np.ndarray) -> np.ndarray:
@@ -573,6 +644,14 @@ class InsideTester:
     winding number -0.03, was "inside" by voxels; of its vertices pushed 1 cm out along their
     normals 883 were "inside" by voxels, 562 by the winding number), so there it is left out
     (voxels None).
+
+    Elsewhere a point the voxel test calls inside (and the winding number does not) counts as
+    inside only when it is :func:`enclosed`, walled in along all 26 grid rays but one by the
+    exact triangles. The voxel answer alone erred near the surface: on four of the corpus's
+    robot drapes 93-97 % of the faces it clipped had every sample point outside by the winding
+    number (|w| < 0.03), 1-13 mm off the robot (on the GR2 shirt 150 of 150 such points were
+    outside by the parity of nine random rays too), while the robot's hollow torso cover, which
+    the winding number misses, stays inside.
     """
 
     winding: WindingIndex
@@ -587,8 +666,12 @@ class InsideTester:
         return cls(WindingIndex.build(V, F), None if closed_surface(V, F) else VoxelInside.build(V, F))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        inside = self.winding(points) > 0.5
-        return inside if self.voxels is None else inside | self.voxels(points)
+        P = np.asarray(points, np.float64)
+        inside = self.winding(P) > 0.5
+        if self.voxels is not None:
+            maybe = np.nonzero(~inside & self.voxels(P))[0]
+            inside[maybe] = enclosed(self.winding, P[maybe])
+        return inside
 
     def along(self, points: np.ndarray, links: np.ndarray) -> np.ndarray:
         """The same as calling the tester on ``points`` (M,3), given ``links`` (L,2): pairs of

@@ -206,9 +206,17 @@ def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, charac
     A character vertex v pokes through when its closest garment point q (i) is not on the
     garment's open-boundary ring (necklines, cuffs, hems: beyond them the body is uncovered),
     (ii) lies inside the character (the cloth is under the skin there) and (iii) has v on its
-    outer side (along the outward cloth normal) more than ``tol`` away. An arm hanging beside a
-    dress fails (ii); a head above a neckline fails (i).
-    Returns {"count": int, "max_depth_mm": float, "vertices": (K,) ids}; depth = |v − q| in mm.
+    outer side (along the outward cloth normal) with a depth over ``tol``. An arm hanging beside
+    a dress fails (ii); a head above a neckline fails (i).
+
+    The depth is |v − q|, but at most how deep q lies under the character's surface (its
+    distance to it): where the body shows through, the cloth is that far under the skin. A
+    vertex beyond a bunched cuff has its closest cloth point on the fold, not on the boundary
+    ring: on the corpus's GR2 shirt the hand up to 94 mm past a cuff sunk 1.4-3.5 mm into the
+    wrist counted as 94 mm deep, and counts 3.5 mm. On a fine mesh v lies over q and both are
+    the same; under a sharp corner the distance to the surface is smaller (by up to 1/sqrt(3)
+    under a cube's corner).
+    Returns {"count": int, "max_depth_mm": float, "vertices": (K,) ids}.
     """
     from .solve.register.geom import boundary_vertices
 
@@ -227,6 +235,10 @@ def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, charac
     outside = np.einsum("md,md->m", C[cand] - q, n) > 0
     sel = covered & outside & (d > tol)
     sel[sel] = inside(q[sel])
+    if sel.any():
+        under = SurfaceIndex.build(inside.winding.vertices, inside.winding.faces).query(q[sel])[0]
+        d[sel] = np.minimum(d[sel], under)
+        sel &= d > tol
     if not sel.any():
         return none
     return {"count": int(sel.sum()), "max_depth_mm": float(d[sel].max() * 1e3), "vertices": cand[sel]}

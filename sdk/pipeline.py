@@ -206,7 +206,8 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     mkey = hash_arrays("metrics", METRICS_VERSION, __version__,
                        [runner.keys[k] for k in (last, "garment_corr", "garment_fit", "character_fit")])
     metrics = dict(cache.derived("metrics", mkey, DrapeMetrics, lambda: DrapeMetrics(dressing_metrics(
-        verts, outfit.garments, seen, colliders, res["garment_fit"], res["character_fit"], body, gcorr))).values)
+        verts, outfit.garments, seen, colliders, res["garment_fit"], res["character_fit"], body, gcorr,
+        rest_scale=cloth.info.get("resize", (1.0, 1.0, 1.0))))).values)
     log.warnings.extend(drape_warnings(metrics, [g.mesh.name for g in outfit.garments]))
     metrics["character_fit_chamfer"] = res["character_fit"].stats.get("chamfer_height_norm")
     metrics["proxy_outside_garment"] = res["garment_fit"].stats.get("proxy_outside")

@@ -439,7 +439,7 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
 
 
 #: bump when dressing_metrics changes what it measures (cached metrics are keyed by it)
-METRICS_VERSION = 4
+METRICS_VERSION = 5
 #: mean |edge strain| above which a drape is reported as over-stretched (cotton stretches
 #: ~1 %; the corpus's undersized garments, XS shorts or an L skirt on a heavy character, 24-35 %)
 STRAIN_WARNING = 0.10
@@ -478,11 +478,16 @@ class DrapeMetrics:
 
 def dressing_metrics(verts: list, garments, character, colliders: CharacterColliders | None = None,
                      gfit: ProxyFit | None = None, cfit: ProxyDFit | None = None, body=None,
-                     gcorr: GarmentCorrespondence | None = None) -> dict:
+                     gcorr: GarmentCorrespondence | None = None, rest_scale=(1.0, 1.0, 1.0)) -> dict:
     """Metrics of a drape against the real character: interpenetration (vertices inside), the
     viewer-level ``clipping_faces`` / ``poke_through_*`` / ``slid`` (sdk.metrics), mean and p95
     |edge strain| against the rest shape without box-mesh seam bridges. ``slid`` needs both fits,
-    the body and the garment correspondence (None when they are not given)."""
+    the body and the garment correspondence (None when they are not given).
+
+    rest_scale: the size factors (x, y, z) the cloth stage gave the rest shape (a resize or
+    ``size``): strain is measured against the garment the user asked for, not the input's
+    size (a 5 % larger t-shirt re-settled on the demo is 3.6 % strained against its own rest
+    shape, 7.1 % against the input's)."""
     from . import metrics as M
 
     tester = (colliders or CharacterColliders(character)).inside
@@ -504,7 +509,8 @@ def dressing_metrics(verts: list, garments, character, colliders: CharacterColli
     slids = []
     for g, v, a, b in zip(garments, verts, offs[:-1], offs[1:]):
         edges = g.mesh.edges_unique()
-        s = M.strain_stats(v, g.vertices, edges, exclude=M.seam_bridge_edges(g.vertices, g.faces, edges))
+        rest = g.vertices * np.asarray(rest_scale, np.float64)
+        s = M.strain_stats(v, rest, edges, exclude=M.seam_bridge_edges(rest, g.faces, edges))
         out[f"{g.mesh.name}.mean_abs_strain"] = s["mean_abs"]
         out[f"{g.mesh.name}.p95_abs_strain"] = s["p95_abs"]
         if fits:

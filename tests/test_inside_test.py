@@ -148,3 +148,36 @@ def test_along_gives_the_testers_answer_on_a_closed_surface():
     want = tester(pts)
     assert (tester.along(pts, links) == want).all() and 0.2 < want.mean() < 0.8
     assert tester.segments is not None
+
+
+def test_open_character_counts_voxel_points_inside_only_where_walled_in():
+    """GR3 (interpenetrating parts, open shells: the voxel test's kind of character). Points 5 mm
+    off its faces, outside by the winding number: the voxel test calls a share of them inside
+    (crevices, the band's orientation probes). The SDK's test keeps only those walled in by
+    the exact triangles along all 26 grid rays but one, and they are the hidden ones: seen
+    along 64 random directions, the points it lets go see out several times as often."""
+    from conftest import external
+    from sdk.geometry import InsideTester
+    from sdk.io import load_character
+
+    c = load_character(external("bodies", "fourier_gr3_walking.obj"))
+    V, F = np.asarray(c.vertices), np.asarray(c.faces)
+    T = InsideTester.build(V, F)
+    rng = np.random.default_rng(0)
+    tri = V[F[rng.choice(len(F), 1500, replace=False)]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    a = np.linalg.norm(n, axis=1)
+    P = tri.mean(1)[a > 1e-10] + 0.005 * n[a > 1e-10] / a[a > 1e-10, None]
+    P = P[(np.abs(T.winding(P)) < 0.2) & T.voxels(P)]
+    assert len(P) > 100
+    kept = T(P)
+    assert 0.2 < kept.mean() < 0.9
+    D = rng.normal(size=(64, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    seen = (~T.winding.ray_hits(np.repeat(P, 64, axis=0), np.tile(D, (len(P), 1)))).reshape(len(P), 64).mean(1)
+    assert np.median(seen[~kept]) > 4 * max(np.median(seen[kept]), 0.01)
+    # a sphere with one face missing (open) is walled in; 1 cm outside it, nothing is
+    v, f = _sphere()
+    t = InsideTester.build(v, f[1:])
+    assert t.voxels is not None and t(np.zeros((1, 3)))[0]
+    assert not t(v * 1.05).any()

@@ -259,3 +259,45 @@ def test_over_stretched_and_slipped_drapes_are_reported():
     assert drape_warnings({"a.mean_abs_strain": STRAIN_WARNING, "a.slid": SLID_WARNING}, ["a"]) == []
     w = drape_warnings({"robe.mean_abs_strain": 0.02, "robe.slid": 0.18, "hat.slid": None}, ["robe", "hat"])
     assert len(w) == 1 and w[0].startswith("robe: slid 0.18 body heights") and "--pin" in w[0]
+
+
+def _square_ring(x, half, k=8):
+    """Points of a square ring around the x axis (4k points, counter-clockwise seen from +x)."""
+    t = np.linspace(-half, half, k + 1)[:-1]
+    side = [(half, s) for s in t] + [(-s, half) for s in t] + [(-half, -s) for s in t] + [(s, -half) for s in t]
+    return np.array([(x, y, z) for y, z in side])
+
+
+def _tube(rings):
+    """Quads between consecutive rings (each (M,3), same M) as triangles: (vertices, faces)."""
+    V = np.concatenate(rings)
+    m = len(rings[0])
+    F = []
+    for r in range(len(rings) - 1):
+        for i in range(m):
+            a, b = r * m + i, r * m + (i + 1) % m
+            F += [(a, b, b + m), (a, b + m, a + m)]
+    return V, np.array(F)
+
+
+def test_poke_depth_past_a_turned_back_cuff_is_the_cuffs_depth():
+    """An arm (a closed box, 3 cm half-width) runs 10 cm past a sleeve whose cuff is turned in:
+    the fold at the sleeve's end is sunk 3 mm into the arm, and the hem, further in, is the
+    sleeve's boundary. The arm's vertices past the cuff have their closest cloth point on the
+    fold (not on the boundary ring), under the skin, so they count; their depth is the fold's
+    3 mm, not their distance to it (up to 10 cm: the hand past a bunched cuff on the corpus's
+    GR2 shirt)."""
+    arm = trimesh.creation.box(extents=[0.45, 0.06, 0.06])
+    arm.apply_translation([-0.025, 0.0, 0.0])
+    for _ in range(3):
+        arm = arm.subdivide()
+    CV, CF = np.asarray(arm.vertices), np.asarray(arm.faces)
+    xs = list(np.linspace(-0.2, -0.02, 10)) + [-0.006, 0.0, -0.006, -0.012]
+    halves = [0.035] * 10 + [0.031, 0.027, 0.025, 0.024]
+    GV, GF = _tube([_square_ring(x, h) for x, h in zip(xs, halves)])
+    poke = metrics.poke_through(GV, GF, CV, InsideTester.build(CV, CF))
+    assert poke["count"] > 10
+    np.testing.assert_allclose(poke["max_depth_mm"], 3.0, atol=0.05)
+    from scipy.spatial import cKDTree
+
+    assert cKDTree(GV).query(CV[poke["vertices"]])[0].max() > 0.05

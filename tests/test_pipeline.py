@@ -68,6 +68,18 @@ def test_resize_reruns_only_the_cloth_stage(run):
 
     idx = SurfaceIndex.build(res.character.vertices, res.character.faces)
     assert idx.query(big.vertices[0])[0].mean() > idx.query(res.vertices[0])[0].mean()
+    # its strain is reported against its own (10 % larger) rest shape: against the input's size
+    # the re-settled drape reads as stretched by about the size change, and would be warned of
+    # as "too small"
+    from sdk.metrics import seam_bridge_edges, strain_stats
+
+    g = res.garments[0]
+    E = g.mesh.edges_unique()
+    own, given = (strain_stats(big.vertices[0], r, E, exclude=seam_bridge_edges(r, g.faces, E))["mean_abs"]
+                  for r in (g.vertices * 1.1, g.vertices))
+    assert big.metrics["demo_tshirt.mean_abs_strain"] == pytest.approx(own, rel=1e-9)
+    assert own < given - 0.03
+    assert not any("too small" in w for w in big.log.warnings)
 
 
 def test_rigged_glb_uses_the_character_skeleton(run):
