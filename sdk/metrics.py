@@ -213,9 +213,9 @@ def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, charac
     distance to it): where the body shows through, the cloth is that far under the skin. A
     vertex beyond a bunched cuff has its closest cloth point on the fold, not on the boundary
     ring: on the corpus's GR2 shirt the hand up to 94 mm past a cuff sunk 1.4-3.5 mm into the
-    wrist counted as 94 mm deep, and counts 3.5 mm. On a fine mesh v lies over q and both are
-    the same; under a sharp corner the distance to the surface is smaller (by up to 1/sqrt(3)
-    under a cube's corner).
+    wrist counted as 94 mm deep (the shirt's deepest poke is now 4.4 mm). On a fine mesh v lies
+    over q and both are the same; under a sharp corner the distance to the surface is smaller
+    (by up to 1/sqrt(3) under a cube's corner).
     Returns {"count": int, "max_depth_mm": float, "vertices": (K,) ids}.
     """
     from .solve.register.geom import boundary_vertices
