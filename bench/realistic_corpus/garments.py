@@ -27,6 +27,7 @@ BOTTOMS = ("trousers", "shorts", "skirt_straight", "skirt_flared", "skirt_aline"
 WAIST_BAND = 0.03   # m below a bottom's highest open edge: its waistband
 TOP_BAND = 0.05     # m below a top's highest vertex: neckline and shoulders
 SHOULDER_HALF_WIDTH = 0.13   # x body height: a top's anchor ends this far to either side of its middle
+HOOD_CLEARANCE = 0.05   # m above the body's neck: higher is a hood (every other corpus top ends at most 2.5 cm over it)
 DRAPE_FRAMES = 36   # static frames under gravity (1.2 s at 30 fps): loose cloth has settled
 GC_BODIES = {  # GarmentCode measurement bodies of the samples (MANIFEST.md): height, hip / crotch / neck levels (m)
     "sample_shirt_longsleeve": (1.88, 0.939, 0.835, 1.599), "sample_shorts": (1.88, 0.939, 0.835, 1.599),
@@ -62,12 +63,16 @@ class CorpusGarment:
     info: dict
 
 
-def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool, body_height: float) -> np.ndarray:
+def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool, body_height: float,
+              neck_y: float = np.inf) -> np.ndarray:
     """Waistband (open-edge vertices within WAIST_BAND of the highest) of a bottom, else the
     neckline and shoulders: vertices within TOP_BAND of the highest and SHOULDER_HALF_WIDTH of
-    the middle.  (Without the width, the sleeves of a garment draped with its arms out counted:
+    the middle, a hood (what rises over HOOD_CLEARANCE above the body's neck, ``neck_y``) left
+    out.  (Without the width, the sleeves of a garment draped with its arms out counted:
     they lie as high as the shoulders, so a long robe whose sleeves hung down on a character
-    with lowered arms was judged slid 0.13 body heights while its shoulders had stayed put.)"""
+    with lowered arms was judged slid 0.13 body heights while its shoulders had stayed put.
+    Without the hood rule the hoodie's anchor was the crown of its hood, 31 cm over the neck,
+    which settles lower on a robot's small head while the shoulders stay put.)"""
     from sdk.solve.register.geom import boundary_vertices
 
     y = vertices[:, 1]
@@ -75,7 +80,9 @@ def anchor_of(vertices: np.ndarray, faces: np.ndarray, bottom: bool, body_height
         b = np.nonzero(boundary_vertices(faces, len(vertices)))[0]
         return b[y[b] >= y[b].max() - WAIST_BAND]
     x = vertices[:, 0] - 0.5 * (vertices[:, 0].min() + vertices[:, 0].max())
-    return np.nonzero((y >= y.max() - TOP_BAND) & (np.abs(x) <= SHOULDER_HALF_WIDTH * body_height))[0]
+    worn = y <= neck_y + HOOD_CLEARANCE
+    top = y[worn].max()
+    return np.nonzero(worn & (y >= top - TOP_BAND) & (np.abs(x) <= SHOULDER_HALF_WIDTH * body_height))[0]
 
 
 def _category(kind: str) -> str:
@@ -227,5 +234,5 @@ def make_garment(spec: GarmentSpec, body, shared: str, cache_dir: str) -> Corpus
     F = np.asarray(d["faces"], np.int64)
     bottom = bool(d["bottom"])
     return CorpusGarment(vertices=V, faces=F, body_height=float(d["body_height"]), pelvis_y=float(d["pelvis_y"]),
-                         neck_y=float(d["neck_y"]), anchor=anchor_of(V, F, bottom, float(d["body_height"])), front=np.asarray(d["front"], bool),
+                         neck_y=float(d["neck_y"]), anchor=anchor_of(V, F, bottom, float(d["body_height"]), float(d["neck_y"])), front=np.asarray(d["front"], bool),
                          bottom=bottom, info=d["info"])
