@@ -127,6 +127,15 @@ class CharacterSDF:
 
         return VoxelSDF.from_grid(self.phi, self.origin, self.h)
 
+    def index_memo(self):
+        """The solver's clean-up indices of this character, kept with this result in memory
+        (not on disk): every drape and resize on the character in one process builds them once."""
+        if "_index_memo" not in self.__dict__:
+            from .solve.cloth.unclip import IndexMemo
+
+            self.__dict__["_index_memo"] = IndexMemo()
+        return self.__dict__["_index_memo"]
+
 
 @dataclass
 class ClothScene:
@@ -174,17 +183,24 @@ class ClothScene:
 
 class CharacterColliders:
     """What the metrics of every garment dressed on one character reuse (memory only, made on
-    first use): the inside tester of the character mesh."""
+    first use): the inside tester of the character mesh. ``memo``: the cloth stage's clean-up
+    indices (:meth:`CharacterSDF.index_memo`); when they are of this closed mesh, the tester is
+    made of them (the same winding number and segment index, not built twice)."""
 
-    def __init__(self, character):
+    def __init__(self, character, memo=None):
         self._character = character
+        self._memo = memo
         self._inside = None
 
     @property
     def inside(self):
         if self._inside is None:
             from .geometry import InsideTester
-            self._inside = InsideTester.build(self._character.vertices, self._character.faces)
+
+            V, F = np.asarray(self._character.vertices, np.float64), np.asarray(self._character.faces, np.int64)
+            idx = self._memo.built(V, F) if self._memo is not None else None
+            self._inside = (InsideTester(idx.winding, None, idx.segments) if idx is not None
+                            else InsideTester.build(V, F))
         return self._inside
 
 
@@ -408,7 +424,7 @@ def drape(scene: ClothScene, gfit: ProxyFit, cfit: ProxyDFit, character, body, o
                                           n_static=opts.static_frames, character_vertices=character.vertices,
                                           character_faces=character.faces, character_frames=opts.character_frames))
     if sdf is not None and seq.character_frames > 0:
-        seq.character_sdf = sdf().grid()
+        seq.character_sdf, seq.character_index = sdf().grid(), sdf().index_memo()
     sew = SEW_FRAMES if scene.box_mesh else 0
     if sew:
         seq = replace(seq, vertices=np.concatenate([np.repeat(seq.vertices[:1], sew, axis=0), seq.vertices]),
@@ -432,7 +448,8 @@ def settle_resized(scene: ClothScene, prev: ClothResult, cfit: ProxyDFit, charac
     seq = BodySequence(np.repeat(end[None], RESIZE_FRAMES, axis=0), body.faces, scale=np.asarray(cfit.s),
                        alpha=np.ones(RESIZE_FRAMES), character_vertices=character.vertices,
                        character_faces=character.faces, character_frames=RESIZE_FRAMES,
-                       character_sdf=sdf().grid() if sdf is not None else None)
+                       character_sdf=sdf().grid() if sdf is not None else None,
+                       character_index=sdf().index_memo() if sdf is not None else None)
     res = scene.simulate(prev.vertices, seq, progress=progress)
     res.info["resized_from_previous_drape"] = True
     return res

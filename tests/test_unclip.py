@@ -118,3 +118,32 @@ def test_each_distinct_sample_point_is_tested_once():
     pts = np.einsum("sk,fkd->fsd", FACE_SAMPLE_BARY, v[f]).reshape(-1, 3)
     _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
     np.testing.assert_allclose(pts, pts[first][inv], atol=1e-15)
+
+
+def test_clean_up_indices_are_kept_for_the_same_character_and_rebuilt_for_another():
+    """The character's clean-up indices live in an IndexMemo the sequence carries: a second
+    drape on the same box reads them (the same object, the same drape bit for bit), a moved
+    box is rebuilt (never a stale index)."""
+    from sdk.solve.cloth import ClothOptions, simulate
+    from sdk.solve.cloth.unclip import IndexMemo
+    from sdk.solve.transition import BodySequence
+    from tools.synth.scenes import grid_sheet
+
+    bv, bf = _box()
+    v, f = grid_sheet(11, 0.5, y=0.01)
+    memo = IndexMemo()
+
+    def drape(box):
+        seq = BodySequence(np.repeat(box[None], 10, 0), bf, character_vertices=box, character_faces=bf,
+                           character_frames=4, character_index=memo)
+        return simulate(v, f, v, seq, ClothOptions(substeps=10, stretch_iterations=2)).vertices
+
+    plain = simulate(v, f, v, BodySequence(np.repeat(bv[None], 10, 0), bf, character_vertices=bv, character_faces=bf,
+                                           character_frames=4), ClothOptions(substeps=10, stretch_iterations=2)).vertices
+    first = drape(bv)
+    kept = memo.get(bv, bf, True)
+    np.testing.assert_array_equal(drape(bv), first)
+    np.testing.assert_array_equal(first, plain)
+    assert memo.get(bv, bf, True) is kept
+    drape(bv + [0.0, 0.001, 0.0])
+    assert memo.get(bv, bf, True) is not kept

@@ -54,6 +54,9 @@ class BodySequence:
     of the proxy (0 when there is no character mesh).
     character_sdf: a prebuilt ``VoxelSDF`` of that character mesh (optional; the solver builds
     one when None, so a caller dressing many garments on one character builds it once).
+    character_index: a :class:`sdk.solve.cloth.unclip.IndexMemo` that keeps the final clean-up's
+    indices of that mesh between runs (optional: a resize, or the next garment, then skips
+    their 0.3 s build on a 13k-vertex character).
     """
     vertices: np.ndarray
     faces: np.ndarray
@@ -63,6 +66,7 @@ class BodySequence:
     character_faces: np.ndarray | None = None
     character_frames: int = 0
     character_sdf: object | None = None
+    character_index: object | None = None
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=np.float64)

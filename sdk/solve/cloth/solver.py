@@ -687,13 +687,13 @@ def unclip_final(model: ClothModel, state: ClothState):
     seq = model.body
     if not model.opts.unclip or model.char_topo is None or seq.character_frames == 0:
         return None
-    from ...geometry import SegmentIndex, SurfaceIndex, WindingIndex
+    from .unclip import IndexMemo
 
     t = time.perf_counter()
-    C, CF = seq.character_vertices, model.char_topo.faces
-    segments = SegmentIndex.build(C, CF) if model.char_topo.closed else None
-    state.x, report = unclip(state.x, model.faces, WindingIndex.build(C, CF), SurfaceIndex.build(C, CF),
-                             movable=model.free, segments=segments)
+    C, CF, closed = seq.character_vertices, model.char_topo.faces, bool(model.char_topo.closed)
+    idx = (seq.character_index or IndexMemo()).get(C, CF, closed)
+    state.x, report = unclip(state.x, model.faces, idx.winding, idx.surface, movable=model.free,
+                             segments=idx.segments)
     if state.frames is not None:
         state.frames[-1] = state.x
     state.timings["unclip"] = time.perf_counter() - t

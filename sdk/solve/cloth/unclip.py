@@ -37,6 +37,48 @@ UNCLIP_MAX_MOVE = 0.5
 
 
 @dataclass
+class CharacterIndex:
+    """What :func:`unclip` reads of the character mesh (vertices (V,3) m, faces (F,3)): its
+    winding-number and closest-point indices and, on a closed surface, its segment index."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    winding: object
+    surface: object
+    segments: object | None
+
+    @classmethod
+    def build(cls, vertices, faces, closed: bool) -> "CharacterIndex":
+        from ...geometry import SegmentIndex, SurfaceIndex, WindingIndex
+
+        V, F = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+        return cls(V, F, WindingIndex.build(V, F), SurfaceIndex.build(V, F),
+                   SegmentIndex.build(V, F) if closed else None)
+
+    def matches(self, vertices, faces, closed: bool) -> bool:
+        return ((self.segments is not None) == closed and np.array_equal(self.vertices, vertices)
+                and np.array_equal(self.faces, faces))
+
+
+class IndexMemo:
+    """The clean-up indices of the last character mesh asked for, kept while that mesh is the
+    one asked for (compared by content, so a changed mesh is rebuilt, never read stale)."""
+
+    def __init__(self):
+        self._last = None
+
+    def get(self, vertices, faces, closed: bool) -> CharacterIndex:
+        if self._last is None or not self._last.matches(vertices, faces, closed):
+            self._last = CharacterIndex.build(vertices, faces, closed)
+        return self._last
+
+    def built(self, vertices, faces) -> CharacterIndex | None:
+        """The kept index if it is of this closed mesh, else None (nothing is built)."""
+        last = self._last
+        return last if last is not None and last.matches(vertices, faces, True) else None
+
+
+@dataclass
 class UnclipReport:
     """faces_before / faces_after: faces with a sample point inside (winding number) before and
     after; rounds: rounds of moves; vertices_moved; max_move_m (the farthest a corner went)."""
