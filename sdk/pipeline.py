@@ -200,9 +200,9 @@ def run_stages(garments: list, character: Character, options: DressOptions, body
     log.timings_s["total"] = time.perf_counter() - t_all
     verts = outfit.split(cloth.vertices)
     # the character's inside tester is shared by the metrics of every garment dressed on it
-    sdf = res.get("character_sdf")
-    colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]),
-                                        CharacterColliders(seen, sdf.index_memo() if sdf is not None else None))
+    colliders = cache.memory.setdefault(("colliders", runner.keys["character_sdf"]), CharacterColliders(seen))
+    if "character_sdf" in res:   # this run's clean-up indices of the character, for its tester
+        colliders.offer(res["character_sdf"].index_memo())
     # the metrics (seconds of inside tests on a 6k-vertex garment) are a pure function of the
     # drape, the fits and the character: cached under a key derived from those stages' keys
     mkey = hash_arrays("metrics", METRICS_VERSION, __version__,

@@ -192,6 +192,11 @@ class CharacterColliders:
         self._memo = memo
         self._inside = None
 
+    def offer(self, memo) -> None:
+        """Clean-up indices (an IndexMemo) the tester, when not made yet, may be made of."""
+        if self._inside is None:
+            self._memo = memo
+
     @property
     def inside(self):
         if self._inside is None:

@@ -147,3 +147,23 @@ def test_clean_up_indices_are_kept_for_the_same_character_and_rebuilt_for_anothe
     assert memo.get(bv, bf, True) is kept
     drape(bv + [0.0, 0.001, 0.0])
     assert memo.get(bv, bf, True) is not kept
+
+
+def test_metrics_tester_made_of_the_clean_up_indices_answers_as_a_fresh_one():
+    from sdk.mesh import Mesh
+    from sdk.solve.cloth.unclip import IndexMemo
+    from sdk.stages import CharacterColliders
+
+    bv, bf = _box()
+    memo = IndexMemo()
+    memo.get(bv, bf, True)
+    shared = CharacterColliders(Mesh(bv, bf), memo)
+    assert shared.inside.winding is memo.built(bv, bf).winding
+    P = np.random.default_rng(0).uniform(-0.15, 0.15, (2000, 3)) + [0.0, -0.1, 0.0]
+    fresh = InsideTester.build(bv, bf)
+    np.testing.assert_array_equal(shared.inside(P), fresh(P))
+    links = np.column_stack([np.arange(1999), np.arange(1, 2000)])
+    np.testing.assert_array_equal(shared.inside.along(P, links), fresh.along(P, links))
+    # another mesh is not made of them
+    other = CharacterColliders(Mesh(bv * 1.01, bf), memo)
+    assert other.inside.winding is not memo.built(bv, bf).winding
