@@ -657,6 +657,7 @@ class InsideTester:
     winding: WindingIndex
     voxels: VoxelInside | None
     segments: SegmentIndex | None = None    # built by the first :meth:`along` (closed surfaces)
+    surface: SurfaceIndex | None = None     # built by the first :meth:`closest`
 
     @classmethod
     def build(cls, vertices, faces) -> "InsideTester":
@@ -672,6 +673,12 @@ class InsideTester:
             maybe = np.nonzero(~inside & self.voxels(P))[0]
             inside[maybe] = enclosed(self.winding, P[maybe])
         return inside
+
+    def closest(self, points: np.ndarray):
+        """Closest points on the tested mesh (:meth:`SurfaceIndex.query`), its index built once."""
+        if self.surface is None:
+            self.surface = SurfaceIndex.build(self.winding.vertices, self.winding.faces)
+        return self.surface.query(points)
 
     def along(self, points: np.ndarray, links: np.ndarray) -> np.ndarray:
         """The same as calling the tester on ``points`` (M,3), given ``links`` (L,2): pairs of

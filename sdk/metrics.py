@@ -236,7 +236,7 @@ def poke_through(garment_vertices: np.ndarray, garment_faces: np.ndarray, charac
     sel = covered & outside & (d > tol)
     sel[sel] = inside(q[sel])
     if sel.any():
-        under = SurfaceIndex.build(inside.winding.vertices, inside.winding.faces).query(q[sel])[0]
+        under = inside.closest(q[sel])[0]
         d[sel] = np.minimum(d[sel], under)
         sel &= d > tol
     if not sel.any():

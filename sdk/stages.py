@@ -183,17 +183,17 @@ class ClothScene:
 
 class CharacterColliders:
     """What the metrics of every garment dressed on one character reuse (memory only, made on
-    first use): the inside tester of the character mesh. ``memo``: the cloth stage's clean-up
-    indices (:meth:`CharacterSDF.index_memo`); when they are of this closed mesh, the tester is
-    made of them (the same winding number and segment index, not built twice)."""
+    first use): the inside tester of the character mesh."""
 
-    def __init__(self, character, memo=None):
+    def __init__(self, character):
         self._character = character
-        self._memo = memo
+        self._memo = None
         self._inside = None
 
     def offer(self, memo) -> None:
-        """Clean-up indices (an IndexMemo) the tester, when not made yet, may be made of."""
+        """The cloth stage's clean-up indices (:meth:`CharacterSDF.index_memo`): when the tester
+        is not made yet and they are of this closed mesh, it is made of them (the same winding
+        number, segment and closest-point indices, not built twice)."""
         if self._inside is None:
             self._memo = memo
 
@@ -204,7 +204,7 @@ class CharacterColliders:
 
             V, F = np.asarray(self._character.vertices, np.float64), np.asarray(self._character.faces, np.int64)
             idx = self._memo.built(V, F) if self._memo is not None else None
-            self._inside = (InsideTester(idx.winding, None, idx.segments) if idx is not None
+            self._inside = (InsideTester(idx.winding, None, idx.segments, idx.surface) if idx is not None
                             else InsideTester.build(V, F))
         return self._inside
 

@@ -157,7 +157,8 @@ def test_metrics_tester_made_of_the_clean_up_indices_answers_as_a_fresh_one():
     bv, bf = _box()
     memo = IndexMemo()
     memo.get(bv, bf, True)
-    shared = CharacterColliders(Mesh(bv, bf), memo)
+    shared = CharacterColliders(Mesh(bv, bf))
+    shared.offer(memo)
     assert shared.inside.winding is memo.built(bv, bf).winding
     P = np.random.default_rng(0).uniform(-0.15, 0.15, (2000, 3)) + [0.0, -0.1, 0.0]
     fresh = InsideTester.build(bv, bf)
@@ -165,5 +166,6 @@ def test_metrics_tester_made_of_the_clean_up_indices_answers_as_a_fresh_one():
     links = np.column_stack([np.arange(1999), np.arange(1, 2000)])
     np.testing.assert_array_equal(shared.inside.along(P, links), fresh.along(P, links))
     # another mesh is not made of them
-    other = CharacterColliders(Mesh(bv * 1.01, bf), memo)
+    other = CharacterColliders(Mesh(bv * 1.01, bf))
+    other.offer(memo)
     assert other.inside.winding is not memo.built(bv, bf).winding
