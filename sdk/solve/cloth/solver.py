@@ -85,6 +85,11 @@ class ClothOptions:
     piece_materials: {piece id or piece name: material spec} overriding ``material``.
     fps: frames per second of the body sequence (sets the frame time step).
     substeps / max_substeps: substeps per frame (more when the body moves fast).
+    moving_substeps / moving_stretch_iterations: the same for frames in which the body moves
+      (the transition), 0 = as the static frames.  Half the substeps there cost less and lock
+      in less strain (friction holds less of the cloth the transition pushes out), and the
+      static frames that follow settle it at the full count; the body's motion still raises
+      the count (see ``max_substeps``).  Measured in docs/cloth-speed-notes.md (session 10).
     iterations: constraint passes per substep; each pass runs ``stretch_iterations``
       stretch sweeps (stretch converges slowest and is the cheapest set) and, on every
       ``bend_every``-th substep, one bending sweep with the matching time step.
@@ -138,8 +143,10 @@ class ClothOptions:
     fps: float = 30.0
     substeps: int = 20
     max_substeps: int = 60
+    moving_substeps: int = 10
     iterations: int = 1
     stretch_iterations: int = 4
+    moving_stretch_iterations: int = 0
     bend_every: int = 2
     method: str = "gauss_seidel"
     relaxation: float = 1.5
@@ -186,6 +193,8 @@ class ClothOptions:
         num("fps", 0, strict_lo=True)
         num("substeps", 1, 1000, integer=True)
         num("max_substeps", 1, 1000, integer=True)
+        num("moving_substeps", 0, 1000, integer=True)
+        num("moving_stretch_iterations", 0, 100, integer=True)
         num("iterations", 1, 100, integer=True)
         num("stretch_iterations", 1, 100, integer=True)
         num("bend_every", 1, 100, integer=True)

@@ -115,6 +115,7 @@ class _Frame:
     end_surf: SurfaceFrame
     nsub: int
     h: float
+    sweeps: int
     pins_on: bool
     fol: np.ndarray | None
     shift: np.ndarray | None
@@ -181,8 +182,9 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
     if moving and len(act):
         db = interp_T(dBT, topo.faces[pr0.face[act]], pr0.bary[act])
         rel_disp = float(np.max(np.sqrt(np.einsum("ij,ij->i", db, db)) * (1 - wf[act])))
-    nsub = int(np.clip(np.ceil(rel_disp / max(0.5 * o.body_thickness, 1e-6)),
-                       o.substeps, o.max_substeps))
+    least = (o.moving_substeps or o.substeps) if moving else o.substeps
+    nsub = int(np.clip(np.ceil(rel_disp / max(0.5 * o.body_thickness, 1e-6)), least, o.max_substeps))
+    sweeps = (o.moving_stretch_iterations or o.stretch_iterations) if moving else o.stretch_iterations
     pins_on = model.pin_idx is not None and k >= model.pins.start_frame
     if pins_on and k == model.pins.start_frame > 0 and model.pins.targets is None:
         # "hold" = where they are now
@@ -216,8 +218,8 @@ def _begin_frame(model: "ClothModel", state: ClothState, k: int) -> _Frame:
     n0 = start_surf.normals
     dn = end_surf.normals - n0 if moving else None
     state.timings["frame_queries"] += time.perf_counter() - tf
-    return _Frame(k, topo, is_char, moving, B1, B0T, dBT, dBsT, end_surf, nsub, dt / nsub, pins_on,
-                  fol, shift, pairs, n0, dn)
+    return _Frame(k, topo, is_char, moving, B1, B0T, dBT, dBsT, end_surf, nsub, dt / nsub, sweeps,
+                  pins_on, fol, shift, pairs, n0, dn)
 
 
 def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, gstep, n_cc: int,
@@ -257,9 +259,9 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
     if G.tacks is not None:
         G.tacks.begin_substep()
     for _ in range(o.iterations):
-        G.stretch.project(xp, h2, o.stretch_iterations)
+        G.stretch.project(xp, h2, fr.sweeps)
         if G.tacks is not None:
-            G.tacks.project(xp, h2, o.stretch_iterations)
+            G.tacks.project(xp, h2, fr.sweeps)
         if do_bend:
             G.bend.project(xp, hb2)
         if fr.pins_on and not model.hard:
@@ -274,7 +276,7 @@ def _substep(model: "ClothModel", state: ClothState, fr: _Frame, s: int, decay, 
                 d[lift, 2] = 0.0
                 np.maximum(d[:, 1], np.where(lift, 0.0, -np.inf), out=d[:, 1])
             xp[pin_idx] += d * gain[:, None]
-    state.projections += o.iterations * (o.stretch_iterations * (len(G.stretch.edges) + len(G.tacks or ()))
+    state.projections += o.iterations * (fr.sweeps * (len(G.stretch.edges) + len(G.tacks or ()))
                                          + do_bend * len(G.bend.stencils))
     # substep-limited motion: no vertex moves more than max_velocity * h (this also
     # bounds constraint snaps, so nothing can jump through a limb)
