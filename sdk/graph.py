@@ -239,7 +239,7 @@ CHARACTER_SDF = Stage(
     run=lambda inp, deps, o: st.CharacterSDF.build(inp.character, o.voxel),
     options=lambda inp: st.SDFStageOptions(), reads=_character_mesh, reads_body=False, lazy=True)
 CLOTH = Stage(
-    "cloth", 12, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
+    "cloth", 11, "pair", ("garment_corr", "garment_fit", "character_fit", "character_sdf"), st.ClothResult,
     run=_run_cloth, options=_cloth_options,
     reads=lambda inp: inp.outfit.key_items() + _character_mesh(inp),
     files=_materials_files, constants=_cloth_constants)

@@ -32,7 +32,7 @@ from .models import model_path  # shipped files, or the user's re-exports in $LU
 # solver effort per quality level (standard = the solver's defaults, measured in bench/cloth.py)
 QUALITY = {"draft": dict(substeps=10, stretch_iterations=3, bend_every=3),
            "standard": dict(),
-           "high": dict(substeps=30, moving_substeps=15, stretch_iterations=6, bend_every=1)}
+           "high": dict(substeps=30, stretch_iterations=6, bend_every=1)}
 def garment_model() -> str:
     """The garment network file the stage reads (shipped, or the user's in $LUIVITON_MODELS)."""
     return model_path("garment_corr")

@@ -381,6 +381,29 @@ def test_fast_thin_limb_does_not_tunnel():
         assert not metrics.inside_mask(r.vertices, bv + [0, 0.4, 0], bf).any()
 
 
+def test_moving_frames_take_their_own_substep_count_and_motion_still_raises_it():
+    # the growing-arm sleeve: transition frames at 4 substeps, the 10 static frames at FAST's
+    rt = 0.09
+    v, f = tube(40, 16, rt, -0.2, 0.2, axis=0, center=(0.0, 0.0))
+    v[:, 1] -= rt - 0.05 - 0.006
+    cv, cf = capped_cylinder(1.0, -0.5, 0.5, 48, 12, axis=0)
+    radii = 0.05 + (0.083 - 0.05) * smoothstep(np.linspace(0, 1, 12))
+    body = BodySequence(np.stack([cv * [1.0, r, r] for r in np.r_[radii, np.full(6, radii[-1])]]), cf)
+    r = simulate(v, f, v, body, ClothOptions(**FAST, moving_substeps=4))
+    n = r.stats["substeps"]
+    assert n[1:11].min() >= 4 and n[1:11].max() < FAST["substeps"], n
+    assert (n[12:] == FAST["substeps"]).all(), n
+    assert r.stats["penetrations"][-1] == 0
+    # a 3 cm bar lifting the cloth 6.7 cm a frame: the motion rule still subdivides those frames
+    bv, bf = capped_cylinder(0.015, -0.5, 0.5, 16, 8, axis=0)
+    v, f = grid_sheet(21, 0.5, y=0.02)
+    ys = np.concatenate([np.zeros(4), np.linspace(0, 0.4, 7)[1:], np.full(4, 0.4)])
+    r = simulate(v, f, v, BodySequence(np.stack([bv + [0, y, 0] for y in ys]), bf),
+                 ClothOptions(**FAST, moving_substeps=2))
+    assert r.stats["substeps"][4:10].min() > 2
+    assert np.median(r.vertices[:, 1]) > 0.25
+
+
 def test_certified_contact_equals_testing_every_candidate():
     # a bar lifting a sheet (body motion, sliding, follow_body): testing the two nearest
     # candidates plus the distance bound must give bit for bit the answer of testing all six

@@ -86,10 +86,10 @@ class ClothOptions:
     fps: frames per second of the body sequence (sets the frame time step).
     substeps / max_substeps: substeps per frame (more when the body moves fast).
     moving_substeps / moving_stretch_iterations: the same for frames in which the body moves
-      (the transition), 0 = as the static frames.  Half the substeps there cost less and lock
-      in less strain (friction holds less of the cloth the transition pushes out), and the
-      static frames that follow settle it at the full count; the body's motion still raises
-      the count (see ``max_substeps``).  Measured in docs/cloth-speed-notes.md (session 10).
+      (the transition), 0 = as the static frames; the body's motion still raises the count
+      (see ``max_substeps``).  Half the substeps there (10) were measured and are not the
+      default: faster, less strain on most corpus pairs, but arms pushed through sleeve walls
+      on others (docs/cloth-speed-notes.md, session 10).
     iterations: constraint passes per substep; each pass runs ``stretch_iterations``
       stretch sweeps (stretch converges slowest and is the cheapest set) and, on every
       ``bend_every``-th substep, one bending sweep with the matching time step.
@@ -143,7 +143,7 @@ class ClothOptions:
     fps: float = 30.0
     substeps: int = 20
     max_substeps: int = 60
-    moving_substeps: int = 10
+    moving_substeps: int = 0
     iterations: int = 1
     stretch_iterations: int = 4
     moving_stretch_iterations: int = 0
