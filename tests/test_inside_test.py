@@ -181,3 +181,28 @@ def test_open_character_counts_voxel_points_inside_only_where_walled_in():
     t = InsideTester.build(v, f[1:])
     assert t.voxels is not None and t(np.zeros((1, 3)))[0]
     assert not t(v * 1.05).any()
+
+
+def test_fast_side_test_gives_the_accurate_sums_answer_across_an_opening():
+    # a hemisphere bowl of 20k faces: along its axis and across its rim the winding number
+    # runs smoothly from 0 to 1, so many points fall in the band the fast pass must hand on
+    from sdk.geometry import SIDE_BAND, SIDE_BETA, WindingIndex
+
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.2)
+    v, f = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    f = f[v[f].mean(1)[:, 1] < 0.0]
+    W = WindingIndex.build(v, f)
+    rng = np.random.default_rng(0)
+    P = np.concatenate([rng.uniform(-0.3, 0.3, (4000, 3)),
+                        np.c_[rng.uniform(-0.25, 0.25, (2000, 1)), rng.uniform(-0.05, 0.05, (2000, 1)),
+                              rng.uniform(-0.25, 0.25, (2000, 1))]])
+    w, fast = W(P), W(P, SIDE_BETA)
+    assert np.abs(fast - w).max() < SIDE_BAND / 2       # the band is wide for what the fast sum errs
+    handed_on = np.abs(fast - 0.5) < SIDE_BAND
+    assert handed_on.sum() > 500 and (~handed_on).sum() > 2000
+    assert ((fast > 0.5) != (w > 0.5)).sum() > 10      # the fast sum alone would answer these wrong
+    for level, absolute in ((0.5, False), (0.5, True), (0.2, False)):
+        want = (np.abs(w) if absolute else w) > level
+        assert np.array_equal(W.beyond(P, level, absolute), want)
+    inv = WindingIndex.build(v, f[:, ::-1])              # wound inwards: |w| is the answer
+    assert np.array_equal(inv.beyond(P, 0.5, absolute=True), np.abs(inv(P)) > 0.5)

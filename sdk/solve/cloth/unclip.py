@@ -119,7 +119,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
     # (and the far ones, untested) do not
     known = d < reach.max(initial=0.0)
     out = known.copy()
-    out[out] = np.abs(winding(x[out])) <= 0.5
+    out[out] = ~winding.beyond(x[out], 0.5, absolute=True)
     start = x.copy()
     first = done = 0
     for k in range(rounds + 1):
@@ -133,7 +133,7 @@ def unclip(x, faces, winding, surface, movable=None, margin: float = UNCLIP_MARG
         done = k + 1
         step, ids = _corner_steps(S, F[near], inside, surface, margin, n, can)
         new = start[ids] + capped_offsets(x[ids] + step - start[ids], cap[ids])
-        ok = (np.abs(winding(new)) <= 0.5) & np.any(new != x[ids], axis=1)
+        ok = ~winding.beyond(new, 0.5, absolute=True) & np.any(new != x[ids], axis=1)
         x[ids[ok]] = new[ok]
         d[ids[ok]] = surface.query(new[ok])[0]
         out[ids[ok]] = True
@@ -182,7 +182,7 @@ def _inside_samples(x, d, out, fv, winding, segments=None, known=None):
         keep = keep.copy()
         keep[rows[clear]] = False
         P = P[~clear]
-    hit[keep] = np.abs(winding(P)) > 0.5
+    hit[keep] = winding.beyond(P, 0.5, absolute=True)
     return S, hit[inv].reshape(maybe.shape)
 
 
