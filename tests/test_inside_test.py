@@ -184,7 +184,7 @@ def test_open_character_counts_voxel_points_inside_only_where_walled_in():
 
 
 def test_fast_side_test_gives_the_accurate_sums_answer_across_an_opening():
-    # a hemisphere bowl of 20k faces: along its axis and across its rim the winding number
+    # a hemisphere bowl of 10k faces: along its axis and across its rim the winding number
     # runs smoothly from 0 to 1, so many points fall in the band the fast pass must hand on
     from sdk.geometry import SIDE_BAND, SIDE_BETA, WindingIndex
 
