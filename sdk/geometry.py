@@ -265,7 +265,7 @@ class WindingIndex:
         # (a Python loop over the ~2F/leaf nodes was 0.4 s on a 27k-face character)
         cnt = stop - start
         node = np.repeat(np.arange(len(start)), cnt)
-        ids = so[np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt - start, cnt)]
+        ids = so[_spans(start, cnt)]
         reach = np.linalg.norm(cen[ids] - centre[node], axis=1) + fsize[ids]
         radius = np.maximum.reduceat(reach, np.cumsum(cnt) - cnt)
         return cls(V, F, order, start, stop, child, centre, radius, dipole, beta)
@@ -303,7 +303,7 @@ class WindingIndex:
                     c = cnt[lo:hi]
                     rp = np.repeat(lp[lo:hi], c)
                     # face positions start[ln] .. stop[ln] for each pair, flattened
-                    off = np.repeat(self.start[ln[lo:hi]] - np.r_[0, np.cumsum(c)[:-1]], c) + np.arange(c.sum())
+                    off = _spans(self.start[ln[lo:hi]], c)
                     om = _solid_angles(np.take(PT, rp, axis=1), np.take(TT, off, axis=1))
                     out += np.bincount(rp, weights=om, minlength=len(P)) / (4 * np.pi)
             inner = ~far & ~leaf
@@ -323,7 +323,7 @@ class WindingIndex:
         P = np.asarray(points, dtype=np.float64)
         w = self(P, SIDE_BETA)
         unsure = np.abs((np.abs(w) if absolute else w) - level) < SIDE_BAND
-        if unsure.any():
+        if unsure.any():     # (an empty call would still gather every triangle)
             w[unsure] = self(P[unsure])
         return (np.abs(w) if absolute else w) > level
 
@@ -352,12 +352,17 @@ class WindingIndex:
                 ln = nd[leaf]
                 cnt = self.stop[ln] - self.start[ln]
                 rr = np.repeat(rm[leaf], cnt)
-                ff = np.repeat(self.start[ln] - np.r_[0, np.cumsum(cnt)[:-1]], cnt) + np.arange(cnt.sum())
+                ff = _spans(self.start[ln], cnt)
                 hit[rr[_ray_meets_triangles(O[rr], D[rr], A[ff], E1[ff], E2[ff])]] = True
             inner = ~leaf & ~hit[rm]
             rm = np.repeat(rm[inner], 2)
             nd = self.child[nd[inner]].ravel()
         return hit
+
+
+def _spans(start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """The positions start[i] .. start[i] + count[i] - 1 of every span, one flat array."""
+    return np.repeat(start - (np.cumsum(count) - count), count) + np.arange(count.sum())
 
 
 def _ray_meets_triangles(O, D, A, E1, E2) -> np.ndarray:
