@@ -143,6 +143,7 @@ def run_pair(pair, meta, variants, start_tree, full, frames: int | None = None,
         if r["ok"]:
             r.update(judge(meta, r["obj"], tester, r.get("sdk_metrics")))
         r["success"] = success(r)
+        r["corpus"] = meta["fingerprint"]
         row[v] = r
     print(json.dumps({"pair": pair.name, **{v: (row[v]["success"], row[v].get("error")) for v in variants}}), flush=True)
     return row
@@ -187,8 +188,26 @@ def summarise(rows: list, variants: list) -> dict:
                   "fit_measured": len(fit), "pass_fit_no_penetration": int(sum(f <= LIMITS["clipping_faces"] for f in fit)),
                   "pass_fit_within_2pct": int(sum(f <= 0.02 for f in fit)),
                   "median_fit_clipping_faces": float(np.median(fit)) if fit else None,
-                  "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None}
+                  "median_seconds": float(np.median([r["seconds"] for r in rs])) if rs else None,
+                  # which corpus the rows were measured on (rows before fingerprints: "unknown")
+                  "corpus": corpus_fingerprint({r["pair"]: r[v].get("corpus") for r in rows if v in r})}
     return out
+
+
+def corpus_fingerprint(per_pair: dict) -> str:
+    """One fingerprint of the pairs' corpus fingerprints (``pair -> fingerprint or None``)."""
+    import hashlib
+
+    text = "".join(f"{k}:{per_pair[k] or 'unknown'}\n" for k in sorted(per_pair))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def stale_rows(stored: dict, pair: str, fingerprint: str, running: list) -> list:
+    """Variants of ``pair`` whose stored row (not re-run now) was measured on another corpus
+    than the one this checkout generates: comparing them with this run's rows is invalid."""
+    row = stored.get(pair, {})
+    return [v for v in ("ours", "nearest", "start")
+            if v in row and v not in running and row[v].get("corpus") != fingerprint]
 
 
 def _defaults_text() -> str:
@@ -359,12 +378,14 @@ def main(argv=None) -> int:
         return 0
     variants = [v for v in a.variants.split(",") if v]
     start_tree = ensure_start_tree(Path(a.start_tree)) if "start" in variants else Path(a.start_tree)
-    done = {}
-    if a.skip_done and os.path.exists(a.out):
+    done, stored = {}, {}
+    if os.path.exists(a.out):
         with open(a.out) as f:
-            done = {r["pair"]: {v for v in variants if (r.get(v) or {}).get("ok")} for r in json.load(f)["pairs"]}
+            stored = {r["pair"]: r for r in json.load(f)["pairs"]}
+    if a.skip_done:
+        done = {p: {v for v in variants if (r.get(v) or {}).get("ok") and r[v].get("corpus")} for p, r in stored.items()}
     lock = threading.Lock()
-    new = []
+    new, stale = [], {}
     # a lever under test is recorded with the results (the product defaults otherwise)
     levers = {"levers_under_test": {k: v for k, v in (("frames", a.frames), ("static_frames", a.static_frames))
                                     if v is not None}}
@@ -372,7 +393,10 @@ def main(argv=None) -> int:
     def one(p):
         # generated when its turn comes (a failure raises: exit non-zero; rows so far are kept)
         meta = materialise(p, body, str(ROOT.parent), str(CACHE))
-        todo = [v for v in variants if v not in done.get(p.name, set())]
+        todo = [v for v in variants if v not in done.get(p.name, set())
+                or stored[p.name][v]["corpus"] != meta["fingerprint"]]
+        for v in stale_rows(stored, p.name, meta["fingerprint"], todo):
+            stale.setdefault(v, []).append(p.name)
         if not todo:
             return None
         r = run_pair(p, meta, todo, start_tree, not a.quick, a.frames, a.static_frames)
@@ -389,6 +413,9 @@ def main(argv=None) -> int:
     rows, all_variants = write_results(a.out, new, not a.quick, notes=levers)
     print_table(rows, all_variants)
     print("\nsummary:", json.dumps(summarise(rows, all_variants), indent=1))
+    for v, names in stale.items():
+        print(f"warning: the stored {v} rows of {len(names)} pairs were measured on another corpus than this "
+              f"checkout generates (e.g. {names[0]}): re-run them (--variants {v}) before comparing", file=sys.stderr)
     for v in ("ours", "start"):
         if v in all_variants:
             contact_sheet(rows, v, sheet_path(a.out, v))

@@ -51,3 +51,15 @@ def test_a_tops_anchor_is_its_neckline_and_shoulders_not_its_sleeves():
     assert np.all(V[a, 1] >= 1.45 - TOP_BAND) and np.abs(V[a, 0]).max() <= SHOULDER_HALF_WIDTH * 1.7
     band = V[:, 1] >= 1.45 - TOP_BAND
     assert 0 < len(a) < band.sum() / 2              # the sleeves' 1.1 m of the band's 1.5 m are out
+
+
+def test_rows_measured_on_another_corpus_are_flagged_and_fingerprinted():
+    from bench.realistic import corpus_fingerprint, stale_rows
+
+    stored = {"p": {"ours": {"corpus": "aaa"}, "nearest": {"corpus": "bbb"}, "start": {}}}
+    # ours is being re-run; nearest was measured on corpus bbb, start before fingerprints
+    assert stale_rows(stored, "p", "aaa", ["ours"]) == ["nearest", "start"]
+    assert stale_rows(stored, "p", "bbb", ["ours", "start"]) == []
+    assert stale_rows(stored, "q", "aaa", []) == []
+    a = corpus_fingerprint({"p": "aaa", "q": None})
+    assert a == corpus_fingerprint({"q": None, "p": "aaa"}) != corpus_fingerprint({"p": "aab", "q": None})

@@ -8,6 +8,7 @@ relative to the wearer: the garment, made for its own body, is scaled so that bo
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass
@@ -121,7 +122,14 @@ def materialise(pair: Pair, body, shared: str, cache_dir: str) -> dict:
     gp, cp = os.path.join(d, f"{pair.garment}.obj"), os.path.join(d, f"{pair.character}.obj")
     write_obj(gp, rest, g.faces)
     write_obj(cp, ch.vertices, ch.faces)
-    meta = dict(pair=asdict(pair), garment_obj=gp, character_obj=cp, scale=s, bottom=g.bottom,
+    # what the pair's drapes were measured on: a draped garment is made by our cloth solver
+    # and cached without its version, so two checkouts can hold different corpora
+    h = hashlib.sha256()
+    for path in (gp, cp):
+        with open(path, "rb") as f:
+            h.update(f.read())
+    meta = dict(pair=asdict(pair), garment_obj=gp, character_obj=cp, fingerprint=h.hexdigest()[:16],
+                scale=s, bottom=g.bottom,
                 garment_pelvis_y=g.pelvis_y * s, garment_neck_y=g.neck_y * s, character_pelvis_y=ch.pelvis_y,
                 character_neck_y=ch.neck_y, character_height=ch.height, facing=ch.facing.tolist(),
                 yaw_deg=C[pair.character].yaw_deg, garment_info=g.info,
