@@ -113,13 +113,15 @@ def _body_instance(body, seed: int, category: str):
     return gs.pose_body(body, rng, arm, leg)
 
 
-HELD = BOTTOMS + ("dress",)   # held at their anchor while draping (a dress form holds a dress by its straps)
 MAX_DROP = 0.03   # m: a drape whose upper half (front or back) sank more than this fell off its body: next seed
 
 
 def held_vertices(V: np.ndarray, F: np.ndarray, bottom: bool, z_mid: float) -> np.ndarray:
-    """What holds a garment while it drapes: a bottom's waistband; a dress's top band on its
-    front and on its back separately (a deep front neckline sits lower than the back)."""
+    """What holds a garment while it drapes, as a dress form does: a bottom's waistband; a top's
+    or dress's top band on its front and on its back separately (a deep front neckline sits
+    lower than the back). Free, today's solver lets every top kind sink 4-27 cm down the posed
+    body in the 36 frames (its upper half, the first four seeds of the tank, jacket and hoodie),
+    so no tank seed in 40 met MAX_DROP and the corpus could not be generated."""
     if bottom:
         return anchor_of(V, F, True, 0.0)
     front = V[:, 2] > z_mid
@@ -127,16 +129,14 @@ def held_vertices(V: np.ndarray, F: np.ndarray, bottom: bool, z_mid: float) -> n
                                V[:, 1] >= V[~front, 1].max() - TOP_BAND))[0]
 
 
-def _drape(body, bi, V, F, bottom: bool, held: bool):
-    """Our cloth solver, DRAPE_FRAMES static frames under gravity on the posed proxy ``bi``;
-    ``held``: the anchor rides on the body (soft), as a waistband or a dress form's straps."""
+def _drape(body, bi, V, F, bottom: bool):
+    """Our cloth solver, DRAPE_FRAMES static frames under gravity on the posed proxy ``bi``,
+    the held band (:func:`held_vertices`) riding on the body (soft)."""
     from sdk.solve.cloth import ClothOptions, Pins, simulate
     from sdk.solve.transition import BodySequence
 
     seq = BodySequence(np.repeat(bi.vertices[None], DRAPE_FRAMES, axis=0), np.asarray(body.faces, np.int64))
-    pins = None
-    if held:
-        pins = Pins(held_vertices(V, F, bottom, float(bi.joints[0, 2])), attach_to_body=True, compliance=1e-6)
+    pins = Pins(held_vertices(V, F, bottom, float(bi.joints[0, 2])), attach_to_body=True, compliance=1e-6)
     res = simulate(V, F, V, seq, ClothOptions(material="cotton"), pins=pins)
     return res.vertices, {k: float(np.asarray(v)[-1]) for k, v in res.stats.items()
                           if k in ("mean_abs_strain", "penetrations")}
@@ -159,7 +159,7 @@ def _draped(spec: GarmentSpec, body) -> dict:
         V = np.asarray(g.vertices, np.float64)
         F = np.asarray(g.faces, np.int64)
         bottom = spec.kind in BOTTOMS
-        D, st = _drape(body, bi, V, F, bottom, spec.kind in HELD)
+        D, st = _drape(body, bi, V, F, bottom)
         # the upper half of the garment, front and back, must stay where it was cut
         up = V[:, 1] > np.median(V[:, 1])
         front = V[:, 2] > bi.joints[0, 2]
@@ -197,20 +197,20 @@ def _garmentcode(spec: GarmentSpec, shared: str) -> dict:
                 info=dict(sample=spec.kind, body_floor=0.0))
 
 
-DRAPE_VERSION = {"dress": 3}   # per generator kind (default 2); bump when its drape recipe changes
-
-
 def spec_key(spec: GarmentSpec) -> str:
-    """Cache key: the spec, the drape recipe version and the garment generator's source. The
-    cloth solver's own changes do not invalidate a drape (the corpus is data; regenerating all
-    of it costs ~10 CPU-minutes a garment): delete the cache folder to redrape."""
-    from tools.synth import garments as gs
+    """Cache key: the spec plus the source of the recipe (this module) and of the garment
+    generator (tools/synth/garments.py, box meshes' tools/synth/cases.py). A recipe edit that the
+    key did not see once left a stale corpus on the machine that made it, and a clean checkout
+    could not regenerate it. The cloth solver's own changes do not invalidate a drape (the corpus
+    is data; delete the cache folder to redrape): every bench row records the fingerprint of the
+    files it was measured on (``corpus.materialise``)."""
+    from tools.synth import cases, garments as gs
 
-    h = hashlib.sha256(json.dumps(dict(asdict(spec), drape=DRAPE_VERSION.get(spec.kind, 2) if spec.source == "draped" else 0),
-                                  sort_keys=True).encode())
-    if spec.source == "draped":
-        with open(gs.__file__, "rb") as f:
-            h.update(f.read())
+    h = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode())
+    if spec.source != "garmentcode":
+        for path in (__file__, gs.__file__, cases.__file__):
+            with open(path, "rb") as f:
+                h.update(f.read())
     return h.hexdigest()[:16]
 
 
