@@ -63,3 +63,16 @@ def test_rows_measured_on_another_corpus_are_flagged_and_fingerprinted():
     assert stale_rows(stored, "q", "aaa", []) == []
     a = corpus_fingerprint({"p": "aaa", "q": None})
     assert a == corpus_fingerprint({"q": None, "p": "aaa"}) != corpus_fingerprint({"p": "aab", "q": None})
+
+
+def test_a_tank_top_generates_from_a_clean_cache_and_stays_up(body, tmp_path):
+    """The corpus must regenerate from a clean checkout: the tank top (the kind whose free
+    drapes all sank) is made in an empty cache folder, keeps its first seed and stays where it
+    was cut; a second call reads the same garment back."""
+    from bench.realistic_corpus.garments import MAX_DROP, make_garment
+
+    g = make_garment(G["d_tank"], body, "/nonexistent", str(tmp_path))
+    assert g.info["seed"] == 5_503_000 and g.info["drape"]["anchor_drop_m"] <= MAX_DROP
+    assert np.all(np.isfinite(g.vertices)) and len(g.anchor) > 0
+    again = make_garment(G["d_tank"], body, "/nonexistent", str(tmp_path))
+    assert np.array_equal(again.vertices, g.vertices)
