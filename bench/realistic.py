@@ -43,7 +43,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 from bench.guard import bad_summary_fields  # noqa: E402
-from bench.realistic_corpus.corpus import PAIRS, materialise  # noqa: E402
+from bench.realistic_corpus.corpus import PAIRS, SIZINGS, materialise  # noqa: E402
 
 CACHE = ROOT / "bench" / "realistic_corpus" / "cache"
 OUT = ROOT / "out" / "realistic"
@@ -301,7 +301,7 @@ def write_results(path: str, new: list, full: bool, notes: dict | None = None):
     return rows, variants
 
 
-def rejudge(path: str, pairs: list, body) -> int:
+def rejudge(path: str, pairs: list, body, sizing: str = "height") -> int:
     """Re-measure the stored drapes of ``pairs`` in ``path`` with this tree's judge."""
     from sdk.geometry import InsideTester
     from sdk.io import load_character
@@ -316,7 +316,7 @@ def rejudge(path: str, pairs: list, body) -> int:
         row = stored.get(p.name)
         if row is None:
             continue
-        meta = materialise(p, body, str(ROOT.parent), str(CACHE))
+        meta = materialise(p, body, str(ROOT.parent), str(CACHE), sizing)
         ch = load_character(meta["character_obj"])
         tester = InsideTester.build(ch.vertices, ch.faces)
         for v in ("ours", "nearest", "start"):
@@ -355,6 +355,9 @@ def main(argv=None) -> int:
                          "use its own --out)")
     ap.add_argument("--static-frames", type=int, default=None,
                     help="settling frames for ours / nearest instead of the product default (a lever under test)")
+    ap.add_argument("--sizing", choices=SIZINGS, default="height",
+                    help="what a size letter is relative to: the wearer's height (the corpus's rule) or its "
+                         "pelvis-to-neck length (a lever under test; use its own --out)")
     ap.add_argument("--rejudge", action="store_true",
                     help="re-measure every stored drape (its OBJ) with this tree's metrics, no dressing "
                          "(after a change of the judge, so every variant is measured by the same code)")
@@ -362,6 +365,7 @@ def main(argv=None) -> int:
     from sdk.body import load_default_body
 
     body = load_default_body()
+    sizing = a.sizing
     keys = [k for k in a.only.split(",") if k]
     # --only also orders the run: pairs matching an earlier key go first
     rank = (lambda p: min([i for i, k in enumerate(keys) if k in p.name] or [len(keys)]))
@@ -370,10 +374,10 @@ def main(argv=None) -> int:
         print(f"no pair matches --only {a.only!r}", file=sys.stderr)
         return 2
     if a.rejudge:
-        return rejudge(a.out, pairs, body)
+        return rejudge(a.out, pairs, body, sizing)
     if a.generate_only:   # any failure here is fatal: the bench never runs on a partial corpus silently
         for p in pairs:
-            materialise(p, body, str(ROOT.parent), str(CACHE))
+            materialise(p, body, str(ROOT.parent), str(CACHE), sizing)
         print(f"corpus: {len(pairs)} pairs ready under {CACHE}", flush=True)
         return 0
     variants = [v for v in a.variants.split(",") if v]
@@ -387,12 +391,13 @@ def main(argv=None) -> int:
     lock = threading.Lock()
     new, stale = [], {}
     # a lever under test is recorded with the results (the product defaults otherwise)
-    levers = {"levers_under_test": {k: v for k, v in (("frames", a.frames), ("static_frames", a.static_frames))
+    levers = {"levers_under_test": {k: v for k, v in (("frames", a.frames), ("static_frames", a.static_frames),
+                                                      ("sizing", None if sizing == "height" else sizing))
                                     if v is not None}}
 
     def one(p):
         # generated when its turn comes (a failure raises: exit non-zero; rows so far are kept)
-        meta = materialise(p, body, str(ROOT.parent), str(CACHE))
+        meta = materialise(p, body, str(ROOT.parent), str(CACHE), sizing)
         todo = [v for v in variants if v not in done.get(p.name, set())
                 or stored[p.name][v]["corpus"] != meta["fingerprint"]]
         for v in stale_rows(stored, p.name, meta["fingerprint"], todo):

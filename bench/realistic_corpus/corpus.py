@@ -19,6 +19,10 @@ from .characters import CharacterSpec, make_character
 from .garments import GarmentSpec, make_garment
 
 SIZES = {"XS": 0.96, "S": 0.98, "M": 1.0, "L": 1.04, "XL": 1.09, "XXL": 1.16}
+#: what a size letter is relative to: "height" (the corpus's rule: the garment's body made SIZES x
+#: the wearer's height) or "torso" (its pelvis-to-neck length made SIZES x the wearer's; a lever
+#: under test, ``bench/realistic.py --sizing torso``: a short-legged wearer's torso is not small)
+SIZINGS = ("height", "torso")
 
 G = {g.name: g for g in [
     GarmentSpec("d_tshirt", "draped", "tshirt", 1),
@@ -110,14 +114,23 @@ def write_obj(path: str, vertices: np.ndarray, faces: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def materialise(pair: Pair, body, shared: str, cache_dir: str) -> dict:
+def size_scale(size: str | None, g, ch, sizing: str = "height") -> float:
+    """The uniform scale of garment ``g`` (made for its own body) worn at ``size`` by ``ch``."""
+    if size is None:
+        return 1.0
+    if sizing == "torso":
+        return SIZES[size] * (ch.neck_y - ch.pelvis_y) / (g.neck_y - g.pelvis_y)
+    return ch.height * SIZES[size] / g.body_height
+
+
+def materialise(pair: Pair, body, shared: str, cache_dir: str, sizing: str = "height") -> dict:
     """Write the pair's OBJ files and judging data under ``cache_dir``; returns their paths
     and the landmarks (JSON-able) plus ``arrays``: anchor (K,), front (N,) bool, rest (N,3)."""
     g = make_garment(G[pair.garment], body, shared, os.path.join(cache_dir, "garments"))
     ch = make_character(C[pair.character], body, shared)
-    s = 1.0 if pair.size is None else ch.height * SIZES[pair.size] / g.body_height
+    s = size_scale(pair.size, g, ch, sizing)
     rest = g.vertices * s
-    d = os.path.join(cache_dir, "pairs", pair.name)
+    d = os.path.join(cache_dir, "pairs" if sizing == "height" else f"pairs-{sizing}", pair.name)
     os.makedirs(d, exist_ok=True)
     gp, cp = os.path.join(d, f"{pair.garment}.obj"), os.path.join(d, f"{pair.character}.obj")
     write_obj(gp, rest, g.faces)
@@ -129,7 +142,7 @@ def materialise(pair: Pair, body, shared: str, cache_dir: str) -> dict:
         with open(path, "rb") as f:
             h.update(f.read())
     meta = dict(pair=asdict(pair), garment_obj=gp, character_obj=cp, fingerprint=h.hexdigest()[:16],
-                scale=s, bottom=g.bottom,
+                scale=s, sizing=sizing, bottom=g.bottom,
                 garment_pelvis_y=g.pelvis_y * s, garment_neck_y=g.neck_y * s, character_pelvis_y=ch.pelvis_y,
                 character_neck_y=ch.neck_y, character_height=ch.height, facing=ch.facing.tolist(),
                 yaw_deg=C[pair.character].yaw_deg, garment_info=g.info,
