@@ -18,9 +18,11 @@ success = finite, topology kept, clipping_faces <= 0.5 %, poke-through <= 5 mm, 
 5 %, slid <= 0.05, facing right.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. nice .venv/bin/python bench/realistic.py [--only d_tshirt,gr3]
-        [--jobs 2] [--variants ours,nearest,start] [--quick] [--generate-only] [--rejudge]
+        [--jobs 2] [--variants ours,nearest,start] [--quick] [--generate-only] [--rejudge] [--sizing torso]
 --rejudge re-measures every stored drape with this tree's judge (no dressing; `judged_by` in the
 JSON names the commit), so a change of the metrics never leaves variants measured by different code.
+Every row records the fingerprint of the pair's garment and character files; stored rows measured on
+another corpus are re-run by --skip-done and warned of otherwise.
 Generated meshes are cached under bench/realistic_corpus/cache/ (ignored by git); outputs go to
 out/realistic/<variant>/<pair>/. Results merge into bench/results/realistic.json (rows of pairs
 not run keep their last values), plus the contact sheets bench/results/realistic_sheet.png (ours) and realistic_sheet_start.png.
