@@ -219,9 +219,11 @@ GARMENT_CORR = Stage(
     options=lambda inp: st.CorrespondenceStageOptions(_dress(inp).correspondence, _garment_corr_options()),
     reads=_garment_mesh, files=lambda o: (st.garment_model(),) if o.method == "auto" else ())
 GARMENT_FIT = Stage(
-    "garment_fit", 3, "garment", ("garment_corr",), st.ProxyFit,
+    "garment_fit", 4, "garment", ("garment_corr",), st.ProxyFit,
     run=lambda inp, deps, o: st.fit_garment(inp.outfit.vertices, inp.outfit.faces, deps["garment_corr"], inp.body, o),
-    options=lambda inp: st.GarmentFitStageOptions(), reads=_garment_mesh, constants=_box_constants)
+    options=lambda inp: st.GarmentFitStageOptions(), reads=_garment_mesh,
+    constants=lambda: dict(_box_constants(), retry_clipping=st.FIT_RETRY_CLIPPING,
+                           retry_cloth_inside=st.FIT_RETRY_CLOTH_INSIDE, fit_touch=st.FIT_TOUCH))
 BODY_CORR = Stage(
     "body_corr", 2, "character", (), st.BodyCorrespondence,
     run=lambda inp, deps, o: st.body_correspondence(inp.character.vertices, inp.character.faces, inp.body, o.method,

@@ -301,15 +301,38 @@ def body_correspondence(vertices, faces, body, method: str = "auto", net=None) -
     return BodyCorrespondence.from_surface_points(body, f, b, why)
 
 
+#: share of a garment's faces the inside fit may pass through before it is redone with the
+#: cloth-point term on (the realistic corpus: 39-62 % on the five gross failures, undersized
+#: shorts and tanks, against at most 2.1 % on the other 39 garments)
+FIT_RETRY_CLIPPING = 0.10
+#: the cloth-point term's weight for that retry (GarmentFitOptions.w_cloth_inside; session 8's)
+FIT_RETRY_CLOTH_INSIDE = 100.0
+
+
 def fit_garment(vertices, faces, corr: GarmentCorrespondence, body,
                 options: GarmentFitStageOptions | None = None) -> ProxyFit:
     """Proxy inside the garment; box meshes (flat panels joined by seam slivers, detected as the
-    cloth stage does) get the box-mesh preset, which keeps the proxy a plausible body."""
+    cloth stage does) get the box-mesh preset, which keeps the proxy a plausible body. A fit
+    that passes through more than FIT_RETRY_CLIPPING of an ordinary garment's faces is redone
+    with the cloth-point term on, and the one that passes through fewer is kept
+    (``stats['cloth_inside_retry']`` says so); ``stats['fit_clipping']`` is the kept fit's
+    :func:`fit_clipping`."""
     o = options or GarmentFitStageOptions()
     box = repair_box_mesh_rest(vertices, faces).rest_triangles is not None
     opts = o.box_mesh if box else o.default
     fit = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence, options=opts)
+    clip = fit_clipping(vertices, faces, fit.vertices(body), body.faces)
+    if not box and opts.w_cloth_inside == 0 and clip["fit_clipping_faces"] > FIT_RETRY_CLIPPING:
+        again = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence,
+                                   options=replace(opts, w_cloth_inside=FIT_RETRY_CLOTH_INSIDE))
+        clip2 = fit_clipping(vertices, faces, again.vertices(body), body.faces)
+        kept = clip2["fit_clipping_faces"] < clip["fit_clipping_faces"]
+        retry = dict(first=clip["fit_clipping_faces"], retried=clip2["fit_clipping_faces"], kept="retried" if kept else "first")
+        if kept:
+            fit, clip = again, clip2
+        fit.stats["cloth_inside_retry"] = retry
     fit.stats["options_preset"] = opts.preset
+    fit.stats["fit_clipping"] = clip
     return fit
 
 
@@ -554,10 +577,16 @@ def fit_metrics(outfit: Outfit, gfit: ProxyFit, body) -> dict:
     shape, as given) with a sample point inside that proxy by more than ``FIT_TOUCH`` (the
     proxy bursting through the cloth, :func:`sdk.metrics.clipped_faces`); cloth resting on the
     proxy touches it, it is not clipped."""
+    known = gfit.stats.get("fit_clipping")    # measured by fit_garment on the same meshes
+    return dict(known) if known else fit_clipping(outfit.vertices, outfit.faces, gfit.vertices(body), body.faces)
+
+
+def fit_clipping(garment_vertices, garment_faces, proxy_vertices, proxy_faces) -> dict:
+    """``fit_clipping_faces`` (share) and ``_count`` of the garment's triangles with a sample
+    point more than FIT_TOUCH inside the proxy (:func:`sdk.metrics.clipped_faces`)."""
     from . import metrics as M
     from .geometry import InsideTester, SurfaceIndex
 
-    proxy = gfit.vertices(body)
-    clipped = M.clipped_faces(outfit.vertices, outfit.faces, InsideTester.build(proxy, body.faces),
-                              SurfaceIndex.build(proxy, body.faces), FIT_TOUCH)
+    clipped = M.clipped_faces(garment_vertices, garment_faces, InsideTester.build(proxy_vertices, proxy_faces),
+                              SurfaceIndex.build(proxy_vertices, proxy_faces), FIT_TOUCH)
     return {"fit_clipping_faces": float(clipped.mean()), "fit_clipping_faces_count": int(clipped.sum())}

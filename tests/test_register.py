@@ -302,3 +302,25 @@ def test_results_round_trip(tmp_path, body):
     assert ProxyFit.load(tmp_path / "c.npz").stats == {"x": 1}
     with pytest.raises(ModelFileError, match="ProxyFit"):
         ProxyDFit.load(tmp_path / "c.npz")
+
+
+def test_a_fit_through_the_garment_is_redone_with_the_cloth_point_term(body, monkeypatch):
+    """fit_garment measures how much of the garment its fit passes through; over
+    FIT_RETRY_CLIPPING it fits again with the cloth-point term on and keeps the fit that passes
+    through less. With the threshold below any share the retry always runs."""
+    from sdk import stages
+    from sdk.correspond.types import GarmentCorrespondence
+
+    g = make_garment(body, 21, "shirt")
+    corr = GarmentCorrespondence.from_surface_points(body, g.face_id, g.bary, "test")
+    quick = stages.GarmentFitStageOptions(default=GarmentFitOptions(outer=1))    # one penetration round
+    fit = stages.fit_garment(g.vertices, g.faces, corr, body, quick)
+    clip = stages.fit_clipping(g.vertices, g.faces, fit.vertices(body), body.faces)
+    assert fit.stats["fit_clipping"] == clip and clip["fit_clipping_faces"] <= stages.FIT_RETRY_CLIPPING
+    assert "cloth_inside_retry" not in fit.stats                 # a good fit is not redone
+    monkeypatch.setattr(stages, "FIT_RETRY_CLIPPING", -1.0)
+    again = stages.fit_garment(g.vertices, g.faces, corr, body, quick)
+    r = again.stats["cloth_inside_retry"]
+    assert r["first"] == clip["fit_clipping_faces"]
+    kept = again.stats["fit_clipping"]["fit_clipping_faces"]
+    assert kept == min(r["first"], r["retried"]) and (r["kept"] == "retried") == (r["retried"] < r["first"])
