@@ -327,7 +327,8 @@ def fit_garment(vertices, faces, corr: GarmentCorrespondence, body,
                                    options=replace(opts, w_cloth_inside=FIT_RETRY_CLOTH_INSIDE))
         clip2 = fit_clipping(vertices, faces, again.vertices(body), body.faces)
         kept = clip2["fit_clipping_faces"] < clip["fit_clipping_faces"]
-        retry = dict(first=clip["fit_clipping_faces"], retried=clip2["fit_clipping_faces"], kept="retried" if kept else "first")
+        retry = dict(first=clip["fit_clipping_faces"], retried=clip2["fit_clipping_faces"],
+                     kept="retried" if kept else "first")
         if kept:
             fit, clip = again, clip2
         fit.stats["cloth_inside_retry"] = retry
