@@ -31,6 +31,7 @@ Exits non-zero when the corpus cannot be generated or no pair ran.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -198,8 +199,6 @@ def summarise(rows: list, variants: list) -> dict:
 
 def corpus_fingerprint(per_pair: dict) -> str:
     """One fingerprint of the pairs' corpus fingerprints (``pair -> fingerprint or None``)."""
-    import hashlib
-
     text = "".join(f"{k}:{per_pair[k] or 'unknown'}\n" for k in sorted(per_pair))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

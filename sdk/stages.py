@@ -320,12 +320,14 @@ def fit_garment(vertices, faces, corr: GarmentCorrespondence, body,
     o = options or GarmentFitStageOptions()
     box = repair_box_mesh_rest(vertices, faces).rest_triangles is not None
     opts = o.box_mesh if box else o.default
-    fit = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence, options=opts)
-    clip = fit_clipping(vertices, faces, fit.vertices(body), body.faces)
+
+    def attempt(fit_options):
+        f = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence, options=fit_options)
+        return f, fit_clipping(vertices, faces, f.vertices(body), body.faces)
+
+    fit, clip = attempt(opts)
     if not box and opts.w_cloth_inside == 0 and clip["fit_clipping_faces"] > FIT_RETRY_CLIPPING:
-        again = fit_inside_garment(body, vertices, faces, corr.face_id, corr.bary, corr.confidence,
-                                   options=replace(opts, w_cloth_inside=FIT_RETRY_CLOTH_INSIDE))
-        clip2 = fit_clipping(vertices, faces, again.vertices(body), body.faces)
+        again, clip2 = attempt(replace(opts, w_cloth_inside=FIT_RETRY_CLOTH_INSIDE))
         kept = clip2["fit_clipping_faces"] < clip["fit_clipping_faces"]
         retry = dict(first=clip["fit_clipping_faces"], retried=clip2["fit_clipping_faces"],
                      kept="retried" if kept else "first")

@@ -4,8 +4,8 @@ their spec, cached as .npz under an ignored folder.
 * ``draped``: a garment of our flat-panel generator (``tools/synth/garments.py``,
   seeds 5.5e6+, never the training seeds 1e6+ or the validation seeds 9e6+) cut around a
   posed proxy body, then draped on that body under gravity by our own cloth solver (bottoms
-  held at the waistband, tops and dresses at their top band, as on a dress form): the rest shape a studio's garment has after
-  simulation (hanging cloth, folds, loose where it is loose).
+  held at the waistband, tops and dresses at their top band, as on a dress form): the rest
+  shape a studio's garment has after simulation (hanging cloth, folds, loose where it is loose).
 * ``box``: a box mesh (flat front / back panels joined by seam slivers, GarmentCode's
   pre-simulation layout) of a synthetic garment (``tools.synth.cases``).
 * ``garmentcode``: the four public GarmentCode samples in ``shared/data/external/garments``.
